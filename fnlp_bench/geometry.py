@@ -1,0 +1,205 @@
+"""Planar-yaw pose algebra and analytic signed-distance bounds, with Jacobians.
+
+Conventions (used by every constraint of the Factored-NLP, see ``docs/formulation.md``):
+
+* A *pose* is ``(x, y, z, yaw)``: the position of a frame origin in metres and its rotation
+  ``Rz(yaw)`` about the world (or parent) z axis in radians.  Objects stay upright, so every
+  object pose is of this form.
+* ``compose(P, a)`` is the pose of a child whose pose relative to parent pose ``P`` is ``a``:
+  ``p = p_P + Rz(yaw_P) a_xyz`` and ``yaw = yaw_P + yaw_a``.
+* Yaw differences are wrapped to ``(-pi, pi]`` with ``atan2(sin d, cos d)`` before they are used
+  as residuals, so a residual is zero at any ``2 pi`` multiple.
+
+Signed distances here are *lower bounds* of the true Euclidean separation (conservative):
+a sphere-box distance is exact, a box-box value is the largest separating-axis gap, which never
+exceeds the true distance and is positive only when the boxes are disjoint.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # d Rz / d yaw = S Rz
+
+
+def wrap(angle: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle (radians) to ``(-pi, pi]``."""
+    return np.arctan2(np.sin(angle), np.cos(angle))
+
+
+def rotz(yaw: float) -> np.ndarray:
+    """3x3 rotation about z by ``yaw`` radians."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def compose(parent: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Child pose from a parent pose and a relative pose, both ``(x, y, z, yaw)``.
+
+    Returns ``(pose, d pose / d parent (4x4), d pose / d rel (4x4))``.
+    """
+    R = rotz(parent[3])
+    rxyz = R @ rel[:3]
+    pose = np.empty(4)
+    pose[:3] = parent[:3] + rxyz
+    pose[3] = parent[3] + rel[3]
+    Jp = np.eye(4)
+    Jp[:3, 3] = _S @ rxyz
+    Jr = np.zeros((4, 4))
+    Jr[:3, :3] = R
+    Jr[3, 3] = 1.0
+    return pose, Jp, Jr
+
+
+def inverse_compose(parent: np.ndarray, child: np.ndarray) -> np.ndarray:
+    """Relative pose ``a`` with ``compose(parent, a) == child``."""
+    R = rotz(parent[3])
+    rel = np.empty(4)
+    rel[:3] = R.T @ (child[:3] - parent[:3])
+    rel[3] = wrap(child[3] - parent[3])
+    return rel
+
+
+def pose_residual(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``p1 - p2`` for poses with a wrapped yaw component; Jacobians are ``I`` and ``-I``."""
+    r = p1 - p2
+    r[3] = wrap(r[3])
+    return r, np.eye(4), -np.eye(4)
+
+
+def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndarray,
+                       rel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose of an object held in a gripper, as ``(x, y, z, yaw)`` in the world frame.
+
+    ``p``, ``R`` are the grasp frame (world), ``Jp``/``Jw`` its 3x7 positional and angular
+    Jacobians.  The object frame is ``R @ R_flip @ Rz(rel_yaw)`` with ``R_flip = diag(1,-1,-1)``
+    (rotation by pi about the grasp x axis), at position ``p + R @ R_flip @ rel_xyz``.  For a top
+    grasp (grasp z axis pointing down) this frame is upright and equals ``Rz(theta + rel_yaw)``
+    with ``theta = atan2(R[1,0], R[0,0])`` the gripper yaw; that is the yaw reported here.
+
+    Returns ``(pose, d pose / d q (4x7), d pose / d rel (4x4))``.
+    """
+    M = R * np.array([1.0, -1.0, -1.0])  # R @ R_flip
+    off = M @ rel[:3]
+    pose = np.empty(4)
+    pose[:3] = p + off
+    xg = R[:, 0]
+    theta = np.arctan2(xg[1], xg[0])
+    pose[3] = theta + rel[3]
+    Jq = np.empty((4, 7))
+    # d off / d q_j = w_j x off
+    Jq[:3] = Jp + np.cross(Jw.T, off).T
+    dx = np.cross(Jw.T, xg).T  # 3x7: d x_g / d q
+    n2 = xg[0] ** 2 + xg[1] ** 2
+    Jq[3] = (xg[0] * dx[1] - xg[1] * dx[0]) / max(n2, 1e-12)
+    Jr = np.zeros((4, 4))
+    Jr[:3, :3] = M
+    Jr[3, 3] = 1.0
+    return pose, Jq, Jr
+
+
+def upright_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Residual (2,) that vanishes when the grasp z axis is vertical: x, y of ``R[:, 2]``.
+
+    Returns ``(h, dh/dq (2x7))``.  The direction (down, not up) is a separate inequality, see
+    :func:`downward_residual`.
+    """
+    zg = R[:, 2]
+    dz = np.cross(Jw.T, zg).T
+    return zg[:2].copy(), dz[:2].copy()
+
+
+def downward_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inequality ``h <= 0`` with ``h = z_g . e_z + 0.5``: the grasp z axis points downward."""
+    zg = R[:, 2]
+    dz = np.cross(Jw.T, zg).T
+    return np.array([zg[2] + 0.5]), dz[2:3].copy()
+
+
+def sphere_box_distance(centers: np.ndarray, box_pose: np.ndarray, half: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Signed distance from points ``centers`` (N,3) to an upright box (exact).
+
+    ``box_pose`` = ``(x, y, z, yaw)`` of the box centre, ``half`` its half extents (3,).
+    Negative inside (minus the depth to the nearest face).  Returns ``(d (N,), dd/dcenter (N,3),
+    dd/dbox_pose (N,4))``.  Subtract the sphere radius for a sphere distance.
+    """
+    c, s = np.cos(box_pose[3]), np.sin(box_pose[3])
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    rel = centers - box_pose[:3]
+    local = rel @ R  # (N,3) = R^T rel
+    q = np.abs(local) - half
+    outside = np.maximum(q, 0.0)
+    dout = np.sqrt(np.sum(outside**2, axis=1))
+    inside = np.minimum(np.max(q, axis=1), 0.0)
+    d = dout + inside
+    sgn = np.sign(local)
+    sgn[sgn == 0] = 1.0
+    g_local = np.zeros_like(local)
+    is_out = dout > 1e-12
+    g_local[is_out] = outside[is_out] / dout[is_out, None] * sgn[is_out]
+    if np.any(~is_out):
+        idx = np.nonzero(~is_out)[0]
+        k = np.argmax(q[idx], axis=1)
+        g_local[idx, k] = sgn[idx, k]
+    g_world = g_local @ R.T
+    dbox = np.empty((centers.shape[0], 4))
+    dbox[:, :3] = -g_world
+    # d local / d yaw = -S_local local  (local = R^T rel)
+    dlocal_dyaw = np.stack([local[:, 1], -local[:, 0], np.zeros(len(local))], axis=1)
+    dbox[:, 3] = np.sum(g_local * dlocal_dyaw, axis=1)
+    return d, g_world, dbox
+
+
+def box_box_gap(p1: np.ndarray, h1: np.ndarray, p2: np.ndarray, h2: np.ndarray
+                ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Largest separating-axis gap between two upright boxes (a lower bound of their distance).
+
+    ``p_i`` = ``(x, y, z, yaw)`` centre poses, ``h_i`` half extents.  Candidate axes: the four
+    face normals in the xy plane and the world z axis; the gap along a unit axis ``n`` is
+    ``|n . (c2 - c1)| - support_1(n) - support_2(n)``.  Returns ``(gap, dgap/dp1, dgap/dp2)``.
+    """
+    d = p2[:2] - p1[:2]
+    best = -np.inf
+    g1 = np.zeros(4)
+    g2 = np.zeros(4)
+    for owner, base in ((0, p1[3]), (1, p2[3])):
+        for k in range(2):
+            alpha = base + 0.5 * np.pi * k
+            n = np.array([np.cos(alpha), np.sin(alpha)])
+            nperp = np.array([-np.sin(alpha), np.cos(alpha)])
+            proj = n @ d
+            sproj = 1.0 if proj >= 0 else -1.0
+            gap = abs(proj)
+            dgap_dalpha = sproj * (nperp @ d)
+            dpsi = [0.0, 0.0]
+            for i, (pi, hi) in enumerate(((p1, h1), (p2, h2))):
+                beta = alpha - pi[3]
+                cb, sb = np.cos(beta), np.sin(beta)
+                f = hi[0] * abs(cb) + hi[1] * abs(sb)
+                fp = -hi[0] * np.sign(cb) * sb + hi[1] * np.sign(sb) * cb
+                gap -= f
+                dgap_dalpha -= fp
+                dpsi[i] += fp  # explicit dependence through beta = alpha - psi_i
+            if gap > best:
+                best = gap
+                g1 = np.zeros(4)
+                g2 = np.zeros(4)
+                g2[:2] = sproj * n
+                g1[:2] = -sproj * n
+                g1[3] = dpsi[0]
+                g2[3] = dpsi[1]
+                if owner == 0:
+                    g1[3] += dgap_dalpha
+                else:
+                    g2[3] += dgap_dalpha
+    dz = p2[2] - p1[2]
+    gz = abs(dz) - h1[2] - h2[2]
+    if gz > best:
+        best = gz
+        s = 1.0 if dz >= 0 else -1.0
+        g1 = np.zeros(4)
+        g2 = np.zeros(4)
+        g1[2] = -s
+        g2[2] = s
+    return float(best), g1, g2

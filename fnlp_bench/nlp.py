@@ -1,0 +1,667 @@
+"""The keyframe Factored-NLP of a manipulation sequence (paper §III-A, §IV).
+
+A :class:`FactoredNLP` is a bipartite graph of :class:`Variable` nodes and :class:`Constraint`
+nodes.  :func:`build_nlp` turns a (scene, action sequence) pair into one.  Keyframe 0 is the
+start; keyframe ``t >= 1`` is the mode switch of action ``t``.  Per keyframe ``t`` there is
+
+* ``q[r,t]`` (7): joint angles of robot ``r`` (rad), bounded by the URDF limits;
+* ``A[o,t]`` (4): absolute pose ``(x, y, z, yaw)`` of object ``o`` (world frame, m / rad);
+* ``a[o,t]`` (4): pose of ``o`` relative to its parent at ``t``: a table's top-centre frame, a
+  support object's centre frame, or the gravity-aligned grasp frame of a gripper (see
+  :func:`fnlp_bench.geometry.gripper_frame_pose`).
+
+Constraint types (variable order fixed; the math of each is in ``docs/formulation.md``):
+``Ref``, ``Grasp``, ``Pos`` (unary: their data enter the initial features ``z^0``), ``Equal``,
+``Kin``, ``PoseDiff`` and ``Collision`` (object-object, robot-object, robot-robot, plus unary
+robot-table and object-table rows).
+
+Every constraint is ``h_eq(x) = 0`` (first ``n_eq`` rows) and ``h_in(x) <= 0`` (the other
+``n_ineq`` rows), with analytic Jacobians w.r.t. each of its variables.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from . import geometry as geo
+from . import robot as rb
+from .actions import Action, simulate
+from .errors import UserError
+from .scene import Scene
+
+# ----------------------------------------------------------------------------------------------
+# Parameters of the formulation (documented in docs/formulation.md)
+# ----------------------------------------------------------------------------------------------
+COLLISION_MARGIN = 0.005  #: m, required signed distance between entities
+GRASP_DEPTH = (0.01, 0.03)  #: m, object top above the grasp point
+GRASP_CENTER_TOL = 0.005  #: m, object centre off the finger-closing mid-plane
+GRASP_EDGE_MARGIN = 0.02  #: m, grasp point at least this far from the object's end faces
+GRASP_YAW_TOL = 0.1  #: rad, relative yaw within pi/2 +- tol (fingers close across the x faces)
+PLACE_MARGIN_TABLE = 0.03  #: m, centre of a placed object inside a table top minus this margin
+PLACE_MARGIN_OBJECT = 0.01  #: m, centre inside a support object's top face minus this margin
+HAND_LINKS = (8, 9, 10)  #: hand and fingers (excluded from robot-robot rows at a handover)
+BASE_LINKS = (-1, 0, 1)  #: links resting on the robot's own table (excluded from robot-table rows)
+
+VARIABLE_CLASSES = ("robot", "rel_ref", "abs", "rel_grasp", "rel_table", "rel_object")
+#: one-hot class index + 11 geometry slots; see :func:`FactoredNLP.features`
+FEATURE_DIM = len(VARIABLE_CLASSES) + 11
+CONSTRAINT_TYPES = ("Ref", "Grasp", "Pos", "Equal", "Kin", "PoseDiff", "Collision")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A variable node: ``name`` like ``q[r0,2]``; ``kind`` in ``q | A | a``; ``t`` keyframe."""
+
+    name: str
+    kind: str
+    dim: int
+    t: int
+    entity: str
+    cls: str  # one of VARIABLE_CLASSES
+
+
+@dataclass(frozen=True)
+class RobotKin:
+    """A robot configuration with its kinematics (computed once per evaluation)."""
+
+    q: np.ndarray
+    p: np.ndarray
+    R: np.ndarray
+    Jp: np.ndarray
+    Jw: np.ndarray
+    centers: np.ndarray  # (S,3)
+    Jc: np.ndarray  # (S,3,7)
+
+
+def robot_kin(q: np.ndarray, base: np.ndarray) -> RobotKin:
+    p, R, Jp, Jw = rb.grasp_kinematics(q, base)
+    c, Jc = rb.sphere_centers(q, base)
+    return RobotKin(q, p[0], R[0], Jp[0], Jw[0], c[0], Jc[0])
+
+
+# ----------------------------------------------------------------------------------------------
+# Constraints
+# ----------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Frame:
+    """How a parent frame of a relative pose is obtained inside a constraint.
+
+    ``kind``: ``table`` (constant ``pose``), ``gripper`` (robot ``robot`` via FK of a ``q``
+    argument) or ``object`` (an ``A`` argument).  ``arg`` is the index of that argument in the
+    constraint's variable tuple (``-1`` for a table).
+    """
+
+    kind: str
+    arg: int = -1
+    pose: tuple[float, float, float, float] | None = None
+    entity: str = ""
+
+
+def _frame_compose(frame: Frame, args: list, rel: np.ndarray):
+    """Pose of a child with relative pose ``rel`` in ``frame``; returns (pose, {arg: J}, J_rel)."""
+    if frame.kind == "table":
+        pose, _, Jr = geo.compose(np.asarray(frame.pose), rel)
+        return pose, {}, Jr
+    if frame.kind == "object":
+        pose, Jp, Jr = geo.compose(args[frame.arg], rel)
+        return pose, {frame.arg: Jp}, Jr
+    k: RobotKin = args[frame.arg]
+    pose, Jq, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, rel)
+    return pose, {frame.arg: Jq}, Jr
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A constraint node over ``variables`` (names, in the documented order).
+
+    ``type`` is one of :data:`CONSTRAINT_TYPES`; ``subtype`` refines it (e.g. ``robot-object``);
+    ``params`` holds the constant data.  :meth:`evaluate` returns the residual (first ``n_eq``
+    rows equalities ``= 0``, the rest inequalities ``<= 0``) and one Jacobian block per variable.
+    """
+
+    type: str
+    variables: tuple[str, ...]
+    n_eq: int
+    n_ineq: int
+    subtype: str = ""
+    params: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def unary(self) -> bool:
+        return len(self.variables) == 1
+
+    @property
+    def name(self) -> str:
+        return f"{self.type}{'/' + self.subtype if self.subtype else ''}({', '.join(self.variables)})"
+
+    # -- evaluation -------------------------------------------------------------------------
+    def evaluate(self, args: list) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Residual and Jacobian blocks; ``args[i]`` is an array (poses) or :class:`RobotKin`."""
+        fn = _EVALUATORS[self.type]
+        return fn(self, args)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """For box-shaped unary constraints (Ref, Grasp, Pos): component bounds (lo, hi)."""
+        if self.type in ("Ref", "Grasp", "Pos"):
+            return np.asarray(self.params["lo"]), np.asarray(self.params["hi"])
+        return None
+
+
+def _eval_box(c: Constraint, args):
+    x = args[0].q if isinstance(args[0], RobotKin) else args[0]
+    lo, hi = c.bounds()
+    n = len(lo)
+    eq = np.isclose(lo, hi, atol=0.0, rtol=0.0)
+    rows, J = [], []
+    I = np.eye(n)
+    for i in range(n):
+        if eq[i]:
+            d = x[i] - lo[i]
+            if c.params.get("angular", [False] * n)[i]:
+                d = geo.wrap(d)
+            rows.append(d)
+            J.append(I[i])
+    for i in range(n):
+        if not eq[i]:
+            if np.isfinite(hi[i]):
+                rows.append(x[i] - hi[i])
+                J.append(I[i])
+            if np.isfinite(lo[i]):
+                rows.append(lo[i] - x[i])
+                J.append(-I[i])
+    return np.array(rows), [np.array(J).reshape(len(rows), n)]
+
+
+def _eval_equal(c: Constraint, args):
+    r, J1, J2 = geo.pose_residual(args[0], args[1])
+    return r, [J1, J2]
+
+
+def _eval_posediff(c: Constraint, args):
+    # variables: (A, a[, parent])
+    frame: Frame = c.params["frame"]
+    pose, Jparent, Jrel = _frame_compose(frame, args, args[1])
+    r, JA, Jpose = geo.pose_residual(args[0], pose)
+    blocks = [JA, Jpose @ Jrel] + [None] * (len(args) - 2)
+    for k, Jk in Jparent.items():
+        blocks[k] = Jpose @ Jk
+    if frame.kind == "gripper":
+        kin: RobotKin = args[frame.arg]
+        hu, Ju = geo.upright_residual(kin.R, kin.Jw)
+        hd, Jd = geo.downward_residual(kin.R, kin.Jw)
+        r = np.concatenate([r, hu, hd])
+        for i in range(len(blocks)):
+            if i == frame.arg:
+                blocks[i] = np.vstack([blocks[i], Ju, Jd])
+            else:
+                blocks[i] = np.vstack([blocks[i], np.zeros((3, blocks[i].shape[1]))])
+    return r, blocks
+
+
+def _eval_kin(c: Constraint, args):
+    # variables: (a_prev, a_new, [old parent var], [new parent var])
+    old: Frame = c.params["old"]
+    new: Frame = c.params["new"]
+    p_old, Jo, Jro = _frame_compose(old, args, args[0])
+    p_new, Jn, Jrn = _frame_compose(new, args, args[1])
+    r, J1, J2 = geo.pose_residual(p_new, p_old)
+    dims = [a.q.shape[0] if isinstance(a, RobotKin) else a.shape[0] for a in args]
+    blocks = [np.zeros((4, d)) for d in dims]
+    blocks[0] += J2 @ Jro
+    blocks[1] += J1 @ Jrn
+    for k, Jk in Jo.items():
+        blocks[k] += J2 @ Jk
+    for k, Jk in Jn.items():
+        blocks[k] += J1 @ Jk
+    return r, blocks
+
+
+def _sphere_mask(link_index: np.ndarray, exclude: Sequence[int]) -> np.ndarray:
+    return ~np.isin(link_index, np.asarray(exclude, dtype=int))
+
+
+_SPHERE_R = rb.PANDA_SPHERES.radius
+_SPHERE_LINK = rb.PANDA_SPHERES.link_index
+
+
+def _eval_collision(c: Constraint, args):
+    """One row: ``margin - d <= 0`` with ``d`` a conservative signed distance."""
+    sub = c.subtype
+    m = COLLISION_MARGIN
+    if sub in ("object-object", "object-table"):
+        if sub == "object-object":
+            p1, p2 = args[0], args[1]
+            g, g1, g2 = geo.box_box_gap(p1, np.asarray(c.params["half1"]), p2, np.asarray(c.params["half2"]))
+            return np.array([m - g]), [-g1[None], -g2[None]]
+        g, g1, _ = geo.box_box_gap(args[0], np.asarray(c.params["half1"]), np.asarray(c.params["box"]),
+                                   np.asarray(c.params["half2"]))
+        return np.array([m - g]), [-g1[None]]
+    if sub in ("robot-object", "robot-table"):
+        k: RobotKin = args[0]
+        mask = c.params["mask"]
+        centers = k.centers[mask]
+        if sub == "robot-object":
+            box = args[1]
+        else:
+            box = np.asarray(c.params["box"])
+        d, gc, gb = geo.sphere_box_distance(centers, box, np.asarray(c.params["half"]))
+        d = d - _SPHERE_R[mask]
+        i = int(np.argmin(d))
+        Jq = gc[i] @ k.Jc[mask][i]
+        blocks = [-Jq[None]]
+        if sub == "robot-object":
+            blocks.append(-gb[i][None])
+        return np.array([m - d[i]]), blocks
+    if sub == "robot-robot":
+        k1: RobotKin = args[0]
+        k2: RobotKin = args[1]
+        pairs = c.params["pairs"]  # (P,2) sphere index pairs
+        diff = k1.centers[pairs[:, 0]] - k2.centers[pairs[:, 1]]
+        dist = np.sqrt(np.sum(diff**2, axis=1))
+        d = dist - _SPHERE_R[pairs[:, 0]] - _SPHERE_R[pairs[:, 1]]
+        i = int(np.argmin(d))
+        u = diff[i] / max(dist[i], 1e-12)
+        J1 = u @ k1.Jc[pairs[i, 0]]
+        J2 = -u @ k2.Jc[pairs[i, 1]]
+        return np.array([m - d[i]]), [-J1[None], -J2[None]]
+    raise ValueError(f"unknown collision subtype {sub!r}")
+
+
+_EVALUATORS = {
+    "Ref": _eval_box,
+    "Grasp": _eval_box,
+    "Pos": _eval_box,
+    "Equal": _eval_equal,
+    "PoseDiff": _eval_posediff,
+    "Kin": _eval_kin,
+    "Collision": _eval_collision,
+}
+
+
+# ----------------------------------------------------------------------------------------------
+# The graph
+# ----------------------------------------------------------------------------------------------
+@dataclass
+class FactoredNLP:
+    """Variables, constraints and everything a solver, a model or a checker needs.
+
+    ``seeds`` maps each variable name to a nominal initial value (from the symbolic simulation and
+    per-keyframe inverse kinematics, see :mod:`fnlp_bench.seeding`).
+    """
+
+    scene: Scene
+    actions: tuple[Action, ...]
+    variables: list[Variable]
+    constraints: list[Constraint]
+    bounds: dict[str, tuple[np.ndarray, np.ndarray]]
+    bases: dict[str, np.ndarray]
+    seeds: dict[str, np.ndarray] = field(default_factory=dict)
+    _index: dict[str, int] = field(default_factory=dict, repr=False)
+    _cons_of: dict[str, list[int]] = field(default_factory=dict, repr=False)
+
+    def __post_init__(self) -> None:
+        self._index = {v.name: i for i, v in enumerate(self.variables)}
+        self._cons_of = {v.name: [] for v in self.variables}
+        for j, c in enumerate(self.constraints):
+            for v in c.variables:
+                self._cons_of[v].append(j)
+
+    # -- structure --------------------------------------------------------------------------
+    @property
+    def n_keyframes(self) -> int:
+        return len(self.actions) + 1
+
+    def variable(self, name: str) -> Variable:
+        try:
+            return self.variables[self._index[name]]
+        except KeyError:
+            raise UserError(f"unknown variable {name!r}; names look like 'q[r0,1]', 'A[b0,2]', 'a[b0,2]'") from None
+
+    @property
+    def variable_names(self) -> list[str]:
+        return [v.name for v in self.variables]
+
+    def constraints_of(self, name: str) -> list[Constraint]:
+        return [self.constraints[j] for j in self._cons_of[name]]
+
+    def induced_constraints(self, subset: Iterable[str]) -> list[Constraint]:
+        """Constraints of the variable-induced subgraph ``G[subset]``."""
+        s = set(subset)
+        seen: set[int] = set()
+        out = []
+        for v in s:
+            for j in self._cons_of[v]:
+                if j not in seen and all(u in s for u in self.constraints[j].variables):
+                    seen.add(j)
+                    out.append(j)
+        return [self.constraints[j] for j in sorted(out)]
+
+    def connected_components(self, subset: Iterable[str]) -> list[frozenset[str]]:
+        """Connected components of ``G[subset]`` (variables linked by non-unary constraints)."""
+        s = set(subset)
+        parent = {v: v for v in s}
+
+        def find(x):
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        for c in self.induced_constraints(s):
+            vs = c.variables
+            for u in vs[1:]:
+                ru, r0 = find(u), find(vs[0])
+                if ru != r0:
+                    parent[ru] = r0
+        groups: dict[str, set[str]] = {}
+        for v in s:
+            groups.setdefault(find(v), set()).add(v)
+        comps = [frozenset(g) for g in groups.values()]
+        comps.sort(key=lambda g: min(self._index[v] for v in g))
+        return comps
+
+    # -- features (paper §IV-B) ---------------------------------------------------------------
+    def features(self) -> np.ndarray:
+        """Initial feature vectors ``z^0`` (n_variables, FEATURE_DIM), float32.
+
+        ``[one-hot class (6) | geometry (11)]``; no time index or entity identity:
+
+        * ``robot``: base pose ``(x, y, z, cos yaw, sin yaw)`` and a flag for ``Ref`` (fixed at
+          home, keyframe 0 only);
+        * ``rel_ref``: start pose of the object in the world ``(x, y, z, cos, sin)`` and its size;
+        * ``abs``: object size ``(sx, sy, sz)``;
+        * ``rel_grasp``: object size (what the ``Grasp`` constraint depends on);
+        * ``rel_table``: object size, support top pose ``(x, y, z, cos, sin)`` and support size;
+        * ``rel_object``: object size and support-object size.
+        """
+        z = np.zeros((len(self.variables), FEATURE_DIM), dtype=np.float32)
+        for i, v in enumerate(self.variables):
+            z[i, VARIABLE_CLASSES.index(v.cls)] = 1.0
+            z[i, len(VARIABLE_CLASSES):] = self._geometry_feature(v)
+        return z
+
+    def _geometry_feature(self, v: Variable) -> np.ndarray:
+        g = np.zeros(FEATURE_DIM - len(VARIABLE_CLASSES))
+        if v.kind == "q":
+            r = self.scene.robot(v.entity)
+            g[:6] = [r.x, r.y, r.z, np.cos(r.yaw), np.sin(r.yaw), 1.0 if v.t == 0 else 0.0]
+            return g
+        o = self.scene.object(v.entity)
+        if v.cls == "rel_ref":
+            x, y, zz, yaw = self.scene.object_start_world(o.name)
+            g[:8] = [x, y, zz, np.cos(yaw), np.sin(yaw), *o.size]
+            return g
+        g[:3] = o.size
+        if v.cls == "rel_table":
+            sup = self.scene.table(self.parent_of(v))
+            g[3:11] = [sup.x, sup.y, sup.top_z, np.cos(sup.yaw), np.sin(sup.yaw), *sup.size]
+        elif v.cls == "rel_object":
+            g[3:6] = self.scene.object(self.parent_of(v)).size
+        return g
+
+    def parent_of(self, v: Variable) -> str:
+        return self._parents[v.t][v.entity]
+
+    # -- evaluation of the full assignment ----------------------------------------------------
+    def robot_kin(self, values: dict[str, np.ndarray], name: str) -> RobotKin:
+        v = self.variable(name)
+        return robot_kin(values[name], self.bases[v.entity])
+
+    def constraint_args(self, c: Constraint, values: dict[str, np.ndarray], kin_cache: dict | None = None) -> list:
+        args = []
+        for n in c.variables:
+            if n.startswith("q["):
+                if kin_cache is not None:
+                    if n not in kin_cache:
+                        kin_cache[n] = self.robot_kin(values, n)
+                    args.append(kin_cache[n])
+                else:
+                    args.append(self.robot_kin(values, n))
+            else:
+                args.append(values[n])
+        return args
+
+    def violations(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None
+                   ) -> list[tuple[Constraint, float]]:
+        """Max violation of each constraint of ``G[subset]`` (or the whole graph) at ``values``.
+
+        Equalities count ``|h|``, inequalities ``max(h, 0)``; joint limits are checked too (as a
+        pseudo-constraint of type ``Bounds``).
+        """
+        names = self.variable_names if subset is None else list(subset)
+        cons = self.constraints if subset is None else self.induced_constraints(names)
+        kc: dict = {}
+        out = []
+        for c in cons:
+            h, _ = c.evaluate(self.constraint_args(c, values, kc))
+            viol = 0.0
+            if c.n_eq:
+                viol = max(viol, float(np.max(np.abs(h[: c.n_eq]))))
+            if c.n_ineq:
+                viol = max(viol, float(np.max(h[c.n_eq:])), 0.0)
+            out.append((c, viol))
+        for n in names:
+            if n in self.bounds:
+                lo, hi = self.bounds[n]
+                x = values[n]
+                viol = float(max(np.max(lo - x), np.max(x - hi), 0.0))
+                out.append((Constraint("Bounds", (n,), 0, 2 * len(lo)), viol))
+        return out
+
+    def max_violation(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None) -> float:
+        v = self.violations(values, subset)
+        return max((x for _, x in v), default=0.0)
+
+    # -- summary ------------------------------------------------------------------------------
+    def summary(self) -> dict:
+        types: dict[str, int] = {}
+        for c in self.constraints:
+            types[c.type] = types.get(c.type, 0) + 1
+        return {
+            "n_variables": len(self.variables),
+            "n_constraints": len(self.constraints),
+            "n_keyframes": self.n_keyframes,
+            "constraint_types": types,
+        }
+
+
+# ----------------------------------------------------------------------------------------------
+# Builder
+# ----------------------------------------------------------------------------------------------
+def _table_frame(scene: Scene, name: str) -> Frame:
+    t = scene.table(name)
+    return Frame("table", -1, (t.x, t.y, t.top_z, t.yaw), name)
+
+
+def _is_table(scene: Scene, name: str) -> bool:
+    return any(t.name == name for t in scene.tables)
+
+
+def _is_robot(scene: Scene, name: str) -> bool:
+    return any(r.name == name for r in scene.robots)
+
+
+def vname(kind: str, entity: str, t: int) -> str:
+    return f"{kind}[{entity},{t}]"
+
+
+def _grasp_box(size) -> tuple[np.ndarray, np.ndarray]:
+    sx, sy, sz = size
+    half_edge = max(sy / 2 - GRASP_EDGE_MARGIN, 0.0)
+    lo = np.array([-half_edge, -GRASP_CENTER_TOL, GRASP_DEPTH[0] - sz / 2, np.pi / 2 - GRASP_YAW_TOL])
+    hi = np.array([half_edge, GRASP_CENTER_TOL, GRASP_DEPTH[1] - sz / 2, np.pi / 2 + GRASP_YAW_TOL])
+    return lo, hi
+
+
+def _pos_box(scene: Scene, obj, support: str) -> tuple[np.ndarray, np.ndarray]:
+    if _is_table(scene, support):
+        t = scene.table(support)
+        mx = max(t.size[0] / 2 - PLACE_MARGIN_TABLE, 0.0)
+        my = max(t.size[1] / 2 - PLACE_MARGIN_TABLE, 0.0)
+        z = obj.size[2] / 2
+    else:
+        s = scene.object(support)
+        mx = max(s.size[0] / 2 - PLACE_MARGIN_OBJECT, 0.0)
+        my = max(s.size[1] / 2 - PLACE_MARGIN_OBJECT, 0.0)
+        z = s.size[2] / 2 + obj.size[2] / 2
+    lo = np.array([-mx, -my, z, -np.inf])
+    hi = np.array([mx, my, z, np.inf])
+    return lo, hi
+
+
+def build_nlp(scene: Scene, actions: Sequence[Action], seed: bool = True) -> FactoredNLP:
+    """Build the keyframe Factored-NLP of ``actions`` in ``scene``.
+
+    Raises :class:`UserError` if the sequence is not symbolically valid.  With ``seed=True``
+    nominal initial values are computed (:mod:`fnlp_bench.seeding`).
+    """
+    scene.validate()
+    actions = tuple(actions)
+    states = simulate(scene, actions)
+    T = len(actions)
+    robots = [r.name for r in scene.robots]
+    objects = [o.name for o in scene.objects]
+    parents = [dict(s.parents) for s in states]
+    bases = {r.name: rb.base_transform(r.x, r.y, r.z, r.yaw) for r in scene.robots}
+
+    # when does each object leave its start mode?
+    first_move = {o: T + 1 for o in objects}
+    for t, act in enumerate(actions, start=1):
+        if first_move[act.obj] > T:
+            first_move[act.obj] = t
+
+    variables: list[Variable] = []
+    bounds: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    cons: list[Constraint] = []
+
+    def obj_cls(o: str, t: int) -> str:
+        p = parents[t][o]
+        if t < first_move[o]:
+            return "rel_ref"
+        if _is_robot(scene, p):
+            return "rel_grasp"
+        if _is_table(scene, p):
+            return "rel_table"
+        return "rel_object"
+
+    for t in range(T + 1):
+        for r in robots:
+            n = vname("q", r, t)
+            variables.append(Variable(n, "q", 7, t, r, "robot"))
+            bounds[n] = (rb.JOINT_LOWER.copy(), rb.JOINT_UPPER.copy())
+        for o in objects:
+            variables.append(Variable(vname("A", o, t), "A", 4, t, o, "abs"))
+            variables.append(Variable(vname("a", o, t), "a", 4, t, o, obj_cls(o, t)))
+
+    def frame_of(parent: str, t: int, args: list[str]) -> Frame:
+        if _is_table(scene, parent):
+            return _table_frame(scene, parent)
+        if _is_robot(scene, parent):
+            args.append(vname("q", parent, t))
+            return Frame("gripper", len(args) - 1, None, parent)
+        args.append(vname("A", parent, t))
+        return Frame("object", len(args) - 1, None, parent)
+
+    for r in robots:
+        cons.append(Constraint("Ref", (vname("q", r, 0),), 7, 0, "home",
+                               {"lo": rb.HOME.copy(), "hi": rb.HOME.copy()}))
+
+    for o in objects:
+        obj = scene.object(o)
+        sx, sy, sz = obj.size
+        start = np.array([obj.start[0], obj.start[1], sz / 2, obj.start[2]])
+        for t in range(T + 1):
+            a_t = vname("a", o, t)
+            cls = obj_cls(o, t)
+            if cls == "rel_ref":
+                cons.append(Constraint("Ref", (a_t,), 4, 0, "start",
+                                       {"lo": start.copy(), "hi": start.copy(), "angular": [False, False, False, True]}))
+            elif cls == "rel_grasp":
+                lo, hi = _grasp_box(obj.size)
+                cons.append(Constraint("Grasp", (a_t,), 0, 8, "", {"lo": lo, "hi": hi}))
+            else:
+                lo, hi = _pos_box(scene, obj, parents[t][o])
+                cons.append(Constraint("Pos", (a_t,), 1, 4, cls.split("_")[1], {"lo": lo, "hi": hi}))
+            if t >= 1:
+                act = actions[t - 1]
+                a_prev = vname("a", o, t - 1)
+                if act.obj != o:
+                    cons.append(Constraint("Equal", (a_prev, a_t), 4, 0))
+                else:
+                    args = [a_prev, a_t]
+                    old = frame_of(parents[t - 1][o], t, args)
+                    new = frame_of(parents[t][o], t, args)
+                    cons.append(Constraint("Kin", tuple(args), 4, 0, act.kind, {"old": old, "new": new}))
+            args = [vname("A", o, t), a_t]
+            fr = frame_of(parents[t][o], t, args)
+            grip = fr.kind == "gripper"  # + 2 upright rows (eq) and 1 downward row (ineq)
+            cons.append(Constraint("PoseDiff", tuple(args), 6 if grip else 4, 1 if grip else 0,
+                                   fr.kind, {"frame": fr}))
+
+    # collisions
+    n_sph = rb.PANDA_SPHERES.num_spheres
+    hand = np.isin(_SPHERE_LINK, HAND_LINKS)
+    all_pairs = np.array([(i, j) for i in range(n_sph) for j in range(n_sph)])
+    nohand_pairs = all_pairs[~(hand[all_pairs[:, 0]] & hand[all_pairs[:, 1]])]
+    full_mask = np.ones(n_sph, dtype=bool)
+    for t in range(T + 1):
+        act = actions[t - 1] if t >= 1 else None
+        # contacts by design at keyframe t
+        touching: set[frozenset[str]] = set()
+        for o in objects:
+            p = parents[t][o]
+            touching.add(frozenset((o, p)))
+            if t >= 1:
+                touching.add(frozenset((o, parents[t - 1][o])))  # just picked from / released by
+        for i, o1 in enumerate(objects):
+            obj1 = scene.object(o1)
+            for o2 in objects[i + 1:]:
+                if frozenset((o1, o2)) in touching:
+                    continue
+                obj2 = scene.object(o2)
+                cons.append(Constraint("Collision", (vname("A", o1, t), vname("A", o2, t)), 0, 1, "object-object",
+                                       {"half1": np.asarray(obj1.size) / 2, "half2": np.asarray(obj2.size) / 2}))
+            for tab in scene.tables:
+                if frozenset((o1, tab.name)) in touching:
+                    continue
+                cons.append(Constraint("Collision", (vname("A", o1, t),), 0, 1, "object-table",
+                                       {"half1": np.asarray(obj1.size) / 2,
+                                        "box": (tab.x, tab.y, tab.top_z - tab.size[2] / 2, tab.yaw),
+                                        "half2": np.asarray(tab.size) / 2, "table": tab.name}))
+        for r in robots:
+            rob = scene.robot(r)
+            for o in objects:
+                if frozenset((o, r)) in touching:
+                    continue
+                cons.append(Constraint("Collision", (vname("q", r, t), vname("A", o, t)), 0, 1, "robot-object",
+                                       {"mask": full_mask, "half": np.asarray(scene.object(o).size) / 2}))
+            for tab in scene.tables:
+                on_it = abs(rob.z - tab.top_z) < 1e-6 and _point_on_table(tab, rob.x, rob.y)
+                mask = _sphere_mask(_SPHERE_LINK, BASE_LINKS) if on_it else full_mask
+                cons.append(Constraint("Collision", (vname("q", r, t),), 0, 1, "robot-table",
+                                       {"mask": mask, "box": (tab.x, tab.y, tab.top_z - tab.size[2] / 2, tab.yaw),
+                                        "half": np.asarray(tab.size) / 2, "table": tab.name}))
+        for i, r1 in enumerate(robots):
+            for r2 in robots[i + 1:]:
+                handover = act is not None and act.kind == "handover" and {act.robot, act.target} == {r1, r2}
+                cons.append(Constraint("Collision", (vname("q", r1, t), vname("q", r2, t)), 0, 1, "robot-robot",
+                                       {"pairs": nohand_pairs if handover else all_pairs, "handover": handover}))
+
+    nlp = FactoredNLP(scene, actions, variables, cons, bounds, bases)
+    nlp._parents = parents
+    nlp._first_move = first_move
+    if seed:
+        from .seeding import compute_seeds
+
+        nlp.seeds = compute_seeds(nlp)
+    return nlp
+
+
+def _point_on_table(tab, x: float, y: float) -> bool:
+    c, s = np.cos(tab.yaw), np.sin(tab.yaw)
+    lx = c * (x - tab.x) + s * (y - tab.y)
+    ly = -s * (x - tab.x) + c * (y - tab.y)
+    return abs(lx) <= tab.size[0] / 2 + 1e-9 and abs(ly) <= tab.size[1] / 2 + 1e-9

@@ -1,0 +1,727 @@
+"""Scene description: tables, Panda robots and box objects, plus a random scene generator.
+
+Conventions (all lengths in metres, all angles in radians, world frame z up):
+
+* :class:`Table` is a box whose *top-face centre* has world pose ``(x, y, top_z, yaw)``.
+  The table frame is that top-centre frame (z up, x along ``size[0]``); the box occupies
+  ``z in [top_z - size[2], top_z]``.
+* :class:`Robot` is the base frame of a Franka Panda in the world, mounted on a table top
+  (``z`` equals that table's ``top_z``).
+* :class:`Object` is a box of full extents ``size = (sx, sy, sz)`` in its own frame.  It
+  starts resting on its ``parent`` table: ``start = (x, y, yaw)`` is the pose of its centre
+  in the parent's top frame, and the centre height ``sz / 2`` above the top is implied.
+
+Scenes are plain frozen data; they serialise to JSON exactly (floats via ``repr``).
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from fnlp_bench.errors import UserError
+
+__all__ = [
+    "Table",
+    "Robot",
+    "Object",
+    "Scene",
+    "OBJECT_KINDS",
+    "random_scene",
+    "rect_corners",
+    "rects_overlap",
+    "wrap_angle",
+    "suggest",
+]
+
+#: Allowed values of :attr:`Object.kind`.
+OBJECT_KINDS: tuple[str, ...] = ("block", "obstacle")
+
+# ----------------------------------------------------------------------------------------
+# Random scene generator constants (metres / radians).  See :func:`random_scene`.
+# ----------------------------------------------------------------------------------------
+#: Main table name, nominal full extents (x, y, z) and relative jitter of its x/y size.
+MAIN_TABLE_NAME = "table"
+MAIN_TABLE_SIZE: tuple[float, float, float] = (2.3, 1.24, 0.1)
+MAIN_TABLE_SIZE_JITTER = 0.05  # each of sx, sy scaled by U(1 - j, 1 + j)
+MAIN_TABLE_TOP_Z = 0.6
+
+#: Goal pads: small fixed tables standing on the main table (top at 0.6 + 0.04 = 0.64).
+PAD_SIZE: tuple[float, float, float] = (0.2, 0.2, 0.04)
+PAD_YAW_RANGE: tuple[float, float] = (-math.pi, math.pi)
+
+#: Robot base slots on the main table top: (x, y, yaw) nominal; r0, r1 face +y, r2 faces -y.
+ROBOT_SLOTS: tuple[tuple[float, float, float], ...] = (
+    (-0.4, -0.3, math.pi / 2),
+    (0.4, -0.3, math.pi / 2),
+    (0.0, 0.45, -math.pi / 2),
+)
+ROBOT_XY_JITTER = 0.05  # each of x, y + U(-j, j)
+ROBOT_YAW_JITTER = 0.1  # yaw + U(-j, j)
+MAX_ROBOTS = len(ROBOT_SLOTS)
+
+#: Blocks: nominal full extents, relative jitter per dimension, cap on sx (grasp across x).
+BLOCK_SIZE: tuple[float, float, float] = (0.06, 0.15, 0.09)
+BLOCK_SIZE_JITTER = 0.10  # each dimension scaled by U(1 - j, 1 + j)
+BLOCK_MAX_SX = 0.066  # finger span is 2 * 0.04 = 0.08 m
+
+#: Obstacles: fixed sx, uniform sy and sz ranges.
+OBSTACLE_SX = 0.06
+OBSTACLE_SY_RANGE: tuple[float, float] = (0.25, 0.35)
+OBSTACLE_SZ_RANGE: tuple[float, float] = (0.15, 0.22)
+
+#: Workspace rectangle (main-table top frame) in which pad and object centres are sampled.
+WORKSPACE_X: tuple[float, float] = (-0.85, 0.85)
+WORKSPACE_Y: tuple[float, float] = (-0.15, 0.45)
+OBJECT_YAW_RANGE: tuple[float, float] = (-math.pi, math.pi)
+
+#: Minimum gap between sampled footprints (objects, pads), and robot base keep-out radius.
+FOOTPRINT_CLEARANCE = 0.02
+ROBOT_BASE_KEEPOUT = 0.15
+#: Rejection-sampling attempts per pad / object before giving up.
+MAX_SAMPLING_TRIES = 2000
+
+#: Radius of the Panda base footprint used by :meth:`Scene.validate` (objects may not overlap it).
+ROBOT_BASE_RADIUS = 0.1
+#: Tolerance for "robot base is on a table top" and containment tests.
+_TOL = 1e-6
+
+
+# ----------------------------------------------------------------------------------------
+# Small geometry helpers
+# ----------------------------------------------------------------------------------------
+def wrap_angle(a: float) -> float:
+    """Wrap an angle (radians) to ``[-pi, pi)``."""
+    return float((a + math.pi) % (2.0 * math.pi) - math.pi)
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s], [s, c]])
+
+
+def rect_corners(x: float, y: float, yaw: float, sx: float, sy: float) -> np.ndarray:
+    """Corners (4, 2) of an oriented rectangle with centre (x, y), yaw and full extents sx, sy."""
+    h = np.array([[sx, sy], [-sx, sy], [-sx, -sy], [sx, -sy]]) * 0.5
+    return h @ _rot_z(yaw).T + np.array([x, y])
+
+
+def rects_overlap(a: Sequence[float], b: Sequence[float], clearance: float = 0.0) -> bool:
+    """Separating-axis test for two oriented rectangles ``(x, y, yaw, sx, sy)``.
+
+    Returns True when the rectangles, each inflated by ``clearance / 2`` on every side,
+    have overlapping interiors (touching edges do not count as overlap).
+    """
+    pa = rect_corners(a[0], a[1], a[2], a[3] + clearance, a[4] + clearance)
+    pb = rect_corners(b[0], b[1], b[2], b[3] + clearance, b[4] + clearance)
+    for yaw in (a[2], b[2]):
+        for axis in _rot_z(yaw).T:
+            qa, qb = pa @ axis, pb @ axis
+            if qa.max() <= qb.min() + 1e-12 or qb.max() <= qa.min() + 1e-12:
+                return False
+    return True
+
+
+def _rect_circle_distance(rect: Sequence[float], cx: float, cy: float) -> float:
+    """Distance from point (cx, cy) to the oriented rectangle ``(x, y, yaw, sx, sy)`` (0 inside)."""
+    x, y, yaw, sx, sy = rect
+    local = _rot_z(yaw).T @ np.array([cx - x, cy - y])
+    d = np.maximum(np.abs(local) - np.array([sx, sy]) * 0.5, 0.0)
+    return float(np.hypot(d[0], d[1]))
+
+
+def _point_in_rect(rect: Sequence[float], px: float, py: float, margin: float = 0.0) -> bool:
+    x, y, yaw, sx, sy = rect
+    local = _rot_z(yaw).T @ np.array([px - x, py - y])
+    return bool(abs(local[0]) <= sx / 2 - margin + _TOL and abs(local[1]) <= sy / 2 - margin + _TOL)
+
+
+def suggest(name: str, candidates: Iterable[str]) -> str:
+    """A ``"; did you mean 'x'?"`` suffix (or a list of the valid names) for an unknown name."""
+    cands = list(candidates)
+    best, best_score = None, 0.0
+    for c in cands:  # like difflib.get_close_matches(n=1, cutoff=0.5), ties -> first candidate
+        sm = difflib.SequenceMatcher(None, name, c)
+        score = sm.ratio()
+        if score >= 0.5 and score > best_score:
+            best, best_score = c, score
+    if best is not None:
+        return f"; did you mean {best!r}?"
+    if not cands:
+        return " (there are none)"
+    shown = ", ".join(cands[:12]) + (", ..." if len(cands) > 12 else "")
+    return f" (known: {shown})"
+
+
+# ----------------------------------------------------------------------------------------
+# Data classes
+# ----------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Table:
+    """A static box table.
+
+    ``(x, y, top_z, yaw)`` is the world pose of the centre of its top face (the table
+    frame, z up); ``size = (sx, sy, sz)`` are full extents in metres.
+    """
+
+    name: str
+    x: float
+    y: float
+    yaw: float
+    size: tuple[float, float, float]
+    top_z: float
+
+    def footprint(self) -> tuple[float, float, float, float, float]:
+        """World footprint rectangle ``(x, y, yaw, sx, sy)``."""
+        return (self.x, self.y, self.yaw, self.size[0], self.size[1])
+
+    def z_range(self) -> tuple[float, float]:
+        """World z interval ``(bottom, top)`` occupied by the box."""
+        return (self.top_z - self.size[2], self.top_z)
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A Franka Panda whose base frame has world pose ``(x, y, z, yaw)`` (on a table top)."""
+
+    name: str
+    x: float
+    y: float
+    z: float
+    yaw: float
+
+
+@dataclass(frozen=True)
+class Object:
+    """A box object (``kind`` is ``'block'`` or ``'obstacle'``).
+
+    ``size`` are full extents (sx, sy, sz) in metres in the object frame. ``start =
+    (x, y, yaw)`` is its centre pose in the top frame of table ``parent``; the centre lies
+    ``sz / 2`` above the table top.
+    """
+
+    name: str
+    kind: str
+    size: tuple[float, float, float]
+    parent: str
+    start: tuple[float, float, float]
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, tuple):
+        v = list(v)
+    try:
+        return json.dumps(v)
+    except (TypeError, ValueError):
+        return repr(v)
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A complete scene: tables, robots and objects (names unique across all three)."""
+
+    tables: tuple[Table, ...]
+    robots: tuple[Robot, ...]
+    objects: tuple[Object, ...]
+
+    # ------------------------------------------------------------------ lookup
+    @property
+    def names(self) -> tuple[str, ...]:
+        """All entity names in order tables, robots, objects."""
+        return (
+            tuple(t.name for t in self.tables)
+            + tuple(r.name for r in self.robots)
+            + tuple(o.name for o in self.objects)
+        )
+
+    @property
+    def table_names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.tables)
+
+    @property
+    def robot_names(self) -> tuple[str, ...]:
+        return tuple(r.name for r in self.robots)
+
+    @property
+    def object_names(self) -> tuple[str, ...]:
+        return tuple(o.name for o in self.objects)
+
+    def _find(self, name: str, items: Sequence[Any], what: str) -> Any:
+        for it in items:
+            if it.name == name:
+                return it
+        if what != "entity":
+            for other, label in ((self.tables, "a table"), (self.robots, "a robot"), (self.objects, "an object")):
+                if any(it.name == name for it in other):
+                    raise UserError(
+                        f"{name!r} is {label}, not a {what}; use one of the {what} names: "
+                        + ", ".join(it.name for it in items)
+                    )
+        raise UserError(f"unknown {what} {name!r}{suggest(str(name), [it.name for it in items])}")
+
+    def entity(self, name: str) -> Table | Robot | Object:
+        """The table, robot or object called ``name`` (UserError with a suggestion if unknown)."""
+        return self._find(name, (*self.tables, *self.robots, *self.objects), "entity")
+
+    def table(self, name: str) -> Table:
+        """The table called ``name``."""
+        return self._find(name, self.tables, "table")
+
+    def robot(self, name: str) -> Robot:
+        """The robot called ``name``."""
+        return self._find(name, self.robots, "robot")
+
+    def object(self, name: str) -> Object:
+        """The object called ``name``."""
+        return self._find(name, self.objects, "object")
+
+    def kind_of(self, name: str) -> str:
+        """``'table'``, ``'robot'`` or ``'object'`` for an entity name."""
+        e = self.entity(name)
+        return "table" if isinstance(e, Table) else "robot" if isinstance(e, Robot) else "object"
+
+    # ------------------------------------------------------------------ geometry
+    def table_frame(self, name: str) -> np.ndarray:
+        """4x4 homogeneous transform world <- top-centre frame of table ``name``."""
+        t = self.table(name)
+        c, s = math.cos(t.yaw), math.sin(t.yaw)
+        return np.array(
+            [[c, -s, 0.0, t.x], [s, c, 0.0, t.y], [0.0, 0.0, 1.0, t.top_z], [0.0, 0.0, 0.0, 1.0]]
+        )
+
+    def object_start_world(self, name: str) -> tuple[float, float, float, float]:
+        """World pose ``(x, y, z, yaw)`` of the centre of object ``name`` at the start.
+
+        The yaw is wrapped to ``[-pi, pi)``.
+        """
+        o = self.object(name)
+        t = self.table(o.parent)
+        c, s = math.cos(t.yaw), math.sin(t.yaw)
+        x, y, yaw = o.start
+        return (
+            t.x + c * x - s * y,
+            t.y + s * x + c * y,
+            t.top_z + o.size[2] / 2.0,
+            wrap_angle(t.yaw + yaw),
+        )
+
+    def object_start_footprint(self, name: str) -> tuple[float, float, float, float, float]:
+        """World footprint rectangle ``(x, y, yaw, sx, sy)`` of object ``name`` at the start."""
+        o = self.object(name)
+        x, y, _, yaw = self.object_start_world(name)
+        return (x, y, yaw, o.size[0], o.size[1])
+
+    # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-compatible dict (lists instead of tuples)."""
+        return {
+            "tables": [
+                {"name": t.name, "x": t.x, "y": t.y, "yaw": t.yaw, "size": list(t.size), "top_z": t.top_z}
+                for t in self.tables
+            ],
+            "robots": [{"name": r.name, "x": r.x, "y": r.y, "z": r.z, "yaw": r.yaw} for r in self.robots],
+            "objects": [
+                {"name": o.name, "kind": o.kind, "size": list(o.size), "parent": o.parent, "start": list(o.start)}
+                for o in self.objects
+            ],
+        }
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """JSON text; floats are written with ``repr`` so :meth:`from_json` round-trips exactly."""
+        return json.dumps(self.to_dict(), indent=indent, allow_nan=False)
+
+    @classmethod
+    def from_dict(cls, d: Any, validate: bool = True) -> Scene:
+        """Build a scene from a dict (as produced by :meth:`to_dict`).
+
+        Raises a one-line :class:`UserError` naming the bad field (e.g.
+        ``scene.objects[2].size: expected 3 positive numbers (got [0.1, -1])``).  With
+        ``validate`` (default) the result is also checked by :meth:`validate`.
+        """
+        _check_keys(d, "scene", ("tables", "robots", "objects"))
+        tables = tuple(_parse_table(v, f"scene.tables[{i}]") for i, v in enumerate(_list(d["tables"], "scene.tables")))
+        robots = tuple(_parse_robot(v, f"scene.robots[{i}]") for i, v in enumerate(_list(d["robots"], "scene.robots")))
+        objects = tuple(
+            _parse_object(v, f"scene.objects[{i}]") for i, v in enumerate(_list(d["objects"], "scene.objects"))
+        )
+        scene = cls(tables=tables, robots=robots, objects=objects)
+        if validate:
+            scene.validate()
+        return scene
+
+    @classmethod
+    def from_json(cls, text: str, validate: bool = True) -> Scene:
+        """Parse JSON text (see :meth:`from_dict`)."""
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise UserError(f"scene: invalid JSON at line {e.lineno} column {e.colno}: {e.msg}") from None
+        return cls.from_dict(d, validate=validate)
+
+    def save(self, path: str | Path) -> None:
+        """Write :meth:`to_json` to ``path``."""
+        Path(path).write_text(self.to_json() + "\n")
+
+    @classmethod
+    def load(cls, path: str | Path, validate: bool = True) -> Scene:
+        """Read a scene JSON file; errors are prefixed with the path."""
+        p = Path(path)
+        try:
+            text = p.read_text()
+        except FileNotFoundError:
+            raise UserError(f"scene file {str(p)!r} not found; check the path") from None
+        except OSError as e:
+            raise UserError(f"cannot read scene file {str(p)!r}: {e.strerror}") from None
+        try:
+            return cls.from_json(text, validate=validate)
+        except UserError as e:
+            raise UserError(f"{p}: {e}") from None
+
+    # ------------------------------------------------------------------ validation
+    def validate(self) -> None:
+        """Check the scene; raise a one-line :class:`UserError` naming the first problem.
+
+        Checks: unique names across tables, robots and objects; finite numbers; positive
+        sizes; object kinds; known parent tables; object start centres on their table top
+        (margin 0); no overlapping object start footprints (oriented rectangles, for boxes
+        whose height ranges overlap), no object overlapping another table (e.g. a pad) or a
+        robot base (radius :data:`ROBOT_BASE_RADIUS`); no two tables intersecting; each
+        robot base on some table top.
+        """
+        seen: dict[str, str] = {}
+        groups = (("tables", self.tables), ("robots", self.robots), ("objects", self.objects))
+        for group, items in groups:
+            for i, it in enumerate(items):
+                where = f"scene.{group}[{i}]"
+                if not isinstance(it.name, str) or not it.name or any(ch.isspace() for ch in it.name):
+                    raise UserError(f"{where}.name: expected a non-empty name without spaces (got {_fmt(it.name)})")
+                if it.name in seen:
+                    raise UserError(
+                        f"{where}.name: duplicate name {it.name!r} (already used by {seen[it.name]}); "
+                        "names must be unique across tables, robots and objects"
+                    )
+                seen[it.name] = where
+                for field in ("x", "y", "z", "yaw", "top_z"):
+                    if hasattr(it, field):
+                        v = getattr(it, field)
+                        if not _is_num(v) or not math.isfinite(v):
+                            raise UserError(f"{where}.{field} ({it.name!r}): expected a finite number (got {_fmt(v)})")
+                if hasattr(it, "size"):
+                    s = it.size
+                    if (
+                        not isinstance(s, (tuple, list))
+                        or len(s) != 3
+                        or not all(_is_num(v) and math.isfinite(v) and v > 0 for v in s)
+                    ):
+                        raise UserError(
+                            f"{where}.size ({it.name!r}): expected 3 positive numbers (got {_fmt(s)})"
+                        )
+                if hasattr(it, "start"):
+                    s = it.start
+                    if not isinstance(s, (tuple, list)) or len(s) != 3 or not all(
+                        _is_num(v) and math.isfinite(v) for v in s
+                    ):
+                        raise UserError(
+                            f"{where}.start ({it.name!r}): expected 3 finite numbers [x, y, yaw] (got {_fmt(s)})"
+                        )
+                if hasattr(it, "kind") and it.kind not in OBJECT_KINDS:
+                    raise UserError(
+                        f"{where}.kind ({it.name!r}): expected one of {', '.join(OBJECT_KINDS)} (got {_fmt(it.kind)})"
+                    )
+
+        tnames = self.table_names
+        for i, o in enumerate(self.objects):
+            where = f"scene.objects[{i}]"
+            if o.parent not in tnames:
+                raise UserError(
+                    f"{where}.parent ({o.name!r}): unknown table {o.parent!r}{suggest(str(o.parent), tnames)}"
+                )
+            t = self.table(o.parent)
+            if abs(o.start[0]) > t.size[0] / 2 + _TOL or abs(o.start[1]) > t.size[1] / 2 + _TOL:
+                raise UserError(
+                    f"{where}.start ({o.name!r}): centre ({o.start[0]:g}, {o.start[1]:g}) is outside the top of "
+                    f"table {t.name!r} (|x| <= {t.size[0] / 2:g}, |y| <= {t.size[1] / 2:g}); move it onto the table"
+                )
+
+        # Object-object overlap (same height band), object vs other tables and robot bases.
+        fps = [self.object_start_footprint(o.name) for o in self.objects]
+        zr = [
+            (self.table(o.parent).top_z, self.table(o.parent).top_z + o.size[2]) for o in self.objects
+        ]
+        for i, a in enumerate(self.objects):
+            for j in range(i + 1, len(self.objects)):
+                b = self.objects[j]
+                if _intervals_overlap(zr[i], zr[j]) and rects_overlap(fps[i], fps[j]):
+                    raise UserError(
+                        f"scene.objects[{j}] ({b.name!r}) overlaps {a.name!r} at the start; "
+                        "move one of them so their footprints are disjoint"
+                    )
+            for t in self.tables:
+                if t.name != a.parent and _intervals_overlap(zr[i], t.z_range()) and rects_overlap(
+                    fps[i], t.footprint()
+                ):
+                    raise UserError(
+                        f"scene.objects[{i}] ({a.name!r}) intersects table {t.name!r} at the start; "
+                        f"move it off {t.name!r} or set its parent to {t.name!r}"
+                    )
+            for r in self.robots:
+                if _intervals_overlap(zr[i], (r.z, r.z + 0.1)) and (
+                    _rect_circle_distance(fps[i], r.x, r.y) < ROBOT_BASE_RADIUS
+                ):
+                    raise UserError(
+                        f"scene.objects[{i}] ({a.name!r}) overlaps the base of robot {r.name!r} "
+                        f"(keep it > {ROBOT_BASE_RADIUS:g} m from ({r.x:g}, {r.y:g})); move it"
+                    )
+        for i, a in enumerate(self.tables):
+            for j in range(i + 1, len(self.tables)):
+                b = self.tables[j]
+                if _intervals_overlap(a.z_range(), b.z_range()) and rects_overlap(a.footprint(), b.footprint()):
+                    raise UserError(
+                        f"scene.tables[{j}] ({b.name!r}) intersects table {a.name!r}; move one of them"
+                    )
+        for i, r in enumerate(self.robots):
+            if not any(
+                abs(r.z - t.top_z) <= _TOL and _point_in_rect(t.footprint(), r.x, r.y) for t in self.tables
+            ):
+                raise UserError(
+                    f"scene.robots[{i}] ({r.name!r}): base ({r.x:g}, {r.y:g}, {r.z:g}) is not on any table top; "
+                    "set z to a table's top_z and (x, y) inside that table"
+                )
+
+
+def _intervals_overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return min(a[1], b[1]) - max(a[0], b[0]) > 1e-9
+
+
+# ----------------------------------------------------------------------------------------
+# Parsing helpers (one-line errors with a field path)
+# ----------------------------------------------------------------------------------------
+def _is_num(v: Any) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, bool)
+
+
+def _check_keys(d: Any, where: str, keys: Sequence[str]) -> None:
+    if not isinstance(d, dict):
+        raise UserError(f"{where}: expected an object with keys {', '.join(keys)} (got {_fmt(d)[:60]})")
+    for k in keys:
+        if k not in d:
+            raise UserError(f"{where}: missing key {k!r}")
+    for k in d:
+        if k not in keys:
+            raise UserError(f"{where}: unknown key {k!r}{suggest(str(k), keys)}")
+
+
+def _list(v: Any, where: str) -> list[Any]:
+    if not isinstance(v, list):
+        raise UserError(f"{where}: expected a list (got {_fmt(v)[:60]})")
+    return v
+
+
+def _str(v: Any, where: str) -> str:
+    if not isinstance(v, str) or not v:
+        raise UserError(f"{where}: expected a non-empty string (got {_fmt(v)[:60]})")
+    return v
+
+
+def _num(v: Any, where: str) -> float:
+    if not _is_num(v) or not math.isfinite(float(v)):
+        raise UserError(f"{where}: expected a finite number (got {_fmt(v)[:60]})")
+    return float(v)
+
+
+def _vec(v: Any, n: int, where: str, positive: bool, what: str = "") -> tuple[float, ...]:
+    ok = isinstance(v, list) and len(v) == n and all(_is_num(x) and math.isfinite(float(x)) for x in v)
+    if ok and positive:
+        ok = all(float(x) > 0 for x in v)
+    if not ok:
+        kind = "positive numbers" if positive else "finite numbers"
+        raise UserError(f"{where}: expected {n} {kind}{what} (got {_fmt(v)[:60]})")
+    return tuple(float(x) for x in v)
+
+
+def _parse_table(d: Any, where: str) -> Table:
+    _check_keys(d, where, ("name", "x", "y", "yaw", "size", "top_z"))
+    return Table(
+        name=_str(d["name"], f"{where}.name"),
+        x=_num(d["x"], f"{where}.x"),
+        y=_num(d["y"], f"{where}.y"),
+        yaw=_num(d["yaw"], f"{where}.yaw"),
+        size=_vec(d["size"], 3, f"{where}.size", positive=True),  # type: ignore[arg-type]
+        top_z=_num(d["top_z"], f"{where}.top_z"),
+    )
+
+
+def _parse_robot(d: Any, where: str) -> Robot:
+    _check_keys(d, where, ("name", "x", "y", "z", "yaw"))
+    return Robot(
+        name=_str(d["name"], f"{where}.name"),
+        x=_num(d["x"], f"{where}.x"),
+        y=_num(d["y"], f"{where}.y"),
+        z=_num(d["z"], f"{where}.z"),
+        yaw=_num(d["yaw"], f"{where}.yaw"),
+    )
+
+
+def _parse_object(d: Any, where: str) -> Object:
+    _check_keys(d, where, ("name", "kind", "size", "parent", "start"))
+    kind = _str(d["kind"], f"{where}.kind")
+    if kind not in OBJECT_KINDS:
+        raise UserError(f"{where}.kind: expected one of {', '.join(OBJECT_KINDS)} (got {_fmt(kind)}){suggest(kind, OBJECT_KINDS)}")
+    return Object(
+        name=_str(d["name"], f"{where}.name"),
+        kind=kind,
+        size=_vec(d["size"], 3, f"{where}.size", positive=True),  # type: ignore[arg-type]
+        parent=_str(d["parent"], f"{where}.parent"),
+        start=_vec(d["start"], 3, f"{where}.start", positive=False, what=" [x, y, yaw]"),  # type: ignore[arg-type]
+    )
+
+
+# ----------------------------------------------------------------------------------------
+# Random scenes
+# ----------------------------------------------------------------------------------------
+def random_scene(
+    rng: np.random.Generator | int | None = None,
+    n_robots: int = 2,
+    n_blocks: int = 3,
+    n_obstacles: int = 2,
+    n_pads: int = 2,
+    *,
+    seed: int | None = None,
+) -> Scene:
+    """Sample a random benchmark scene (deterministic given the generator state / seed).
+
+    ``rng`` may be a :class:`numpy.random.Generator` or an int seed; alternatively pass
+    ``seed=``.  Layout (metres, radians; all ranges are module constants):
+
+    * Main table ``"table"``: nominal 2.3 x 1.24 x 0.1 (:data:`MAIN_TABLE_SIZE`), sx and sy
+      each scaled by U(0.95, 1.05) (:data:`MAIN_TABLE_SIZE_JITTER`), top at z = 0.6
+      (:data:`MAIN_TABLE_TOP_Z`), centred at the origin, yaw 0.
+    * Goal pads ``"pad0"``, ...: tables of 0.2 x 0.2 x 0.04 (:data:`PAD_SIZE`) standing on
+      the main table (top_z = 0.64); centres uniform in the workspace rectangle
+      x in [-0.85, 0.85], y in [-0.15, 0.45] (:data:`WORKSPACE_X`, :data:`WORKSPACE_Y`), yaw
+      uniform in [-pi, pi] (:data:`PAD_YAW_RANGE`).
+    * Robots ``"r0"``, ``"r1"`` at (-0.4, -0.3) and (0.4, -0.3), yaw pi/2 (facing +y); ``"r2"``
+      at (0, 0.45), yaw -pi/2 (:data:`ROBOT_SLOTS`); x, y jittered by U(-0.05, 0.05)
+      (:data:`ROBOT_XY_JITTER`), yaw by U(-0.1, 0.1) (:data:`ROBOT_YAW_JITTER`); z = 0.6.
+      At most 3 robots (:data:`MAX_ROBOTS`).
+    * Blocks ``"b0"``, ...: nominal 0.06 x 0.15 x 0.09 (:data:`BLOCK_SIZE`), each dimension
+      scaled by U(0.9, 1.1) (:data:`BLOCK_SIZE_JITTER`), sx capped at 0.066
+      (:data:`BLOCK_MAX_SX`) so the 0.08 m finger span grasps across x.
+    * Obstacles ``"o0"``, ...: sx = 0.06, sy ~ U(0.25, 0.35), sz ~ U(0.15, 0.22).
+    * Object starts: on the main table, centres uniform in the workspace rectangle, yaw
+      uniform in [-pi, pi] (:data:`OBJECT_YAW_RANGE`).
+
+    Pads, obstacles and blocks are placed in that order by rejection sampling: each
+    footprint must lie on the main table top, keep >= 0.02 m (:data:`FOOTPRINT_CLEARANCE`)
+    from every previously placed footprint (pads, objects), and keep
+    >= 0.15 m (:data:`ROBOT_BASE_KEEPOUT`) + clearance from every robot base centre.  After
+    :data:`MAX_SAMPLING_TRIES` failed tries for one item a :class:`UserError` is raised.
+    """
+    if seed is not None:
+        if rng is not None:
+            raise UserError("random_scene: pass either rng or seed, not both")
+        rng = seed
+    if rng is None or isinstance(rng, (int, np.integer)):
+        if rng is not None and isinstance(rng, bool):
+            raise UserError("random_scene: seed must be an int")
+        rng = np.random.default_rng(rng)
+    if not isinstance(rng, np.random.Generator):
+        raise UserError(f"random_scene: rng must be a numpy Generator or an int seed (got {type(rng).__name__})")
+    for label, n, hi in (
+        ("n_robots", n_robots, MAX_ROBOTS),
+        ("n_blocks", n_blocks, None),
+        ("n_obstacles", n_obstacles, None),
+        ("n_pads", n_pads, None),
+    ):
+        if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 0:
+            raise UserError(f"random_scene: {label} must be a non-negative integer (got {n!r})")
+        if hi is not None and n > hi:
+            raise UserError(f"random_scene: {label}={n} is not supported (at most {hi} robot base slots); use {hi} or fewer")
+
+    j = MAIN_TABLE_SIZE_JITTER
+    main = Table(
+        name=MAIN_TABLE_NAME,
+        x=0.0,
+        y=0.0,
+        yaw=0.0,
+        size=(
+            float(MAIN_TABLE_SIZE[0] * rng.uniform(1 - j, 1 + j)),
+            float(MAIN_TABLE_SIZE[1] * rng.uniform(1 - j, 1 + j)),
+            float(MAIN_TABLE_SIZE[2]),
+        ),
+        top_z=float(MAIN_TABLE_TOP_Z),
+    )
+
+    robots = []
+    for i in range(n_robots):
+        sx, sy, syaw = ROBOT_SLOTS[i]
+        robots.append(
+            Robot(
+                name=f"r{i}",
+                x=float(sx + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
+                y=float(sy + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
+                z=main.top_z,
+                yaw=float(syaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)),
+            )
+        )
+
+    placed: list[tuple[float, float, float, float, float]] = []
+    table_fp = main.footprint()
+
+    def sample(sx: float, sy: float, yaw_range: tuple[float, float], what: str) -> tuple[float, float, float]:
+        for _ in range(MAX_SAMPLING_TRIES):
+            x = float(rng.uniform(*WORKSPACE_X))
+            y = float(rng.uniform(*WORKSPACE_Y))
+            yaw = float(rng.uniform(*yaw_range))
+            fp = (x, y, yaw, sx, sy)
+            if not all(_point_in_rect(table_fp, cx, cy) for cx, cy in rect_corners(x, y, yaw, sx, sy)):
+                continue
+            if any(rects_overlap(fp, q, FOOTPRINT_CLEARANCE) for q in placed):
+                continue
+            if any(
+                _rect_circle_distance(fp, r.x, r.y) < ROBOT_BASE_KEEPOUT + FOOTPRINT_CLEARANCE for r in robots
+            ):
+                continue
+            placed.append(fp)
+            return x, y, yaw
+        raise UserError(
+            f"random_scene: could not place {what} without overlaps after {MAX_SAMPLING_TRIES} tries; "
+            "use fewer pads/blocks/obstacles"
+        )
+
+    pads = []
+    for i in range(n_pads):
+        x, y, yaw = sample(PAD_SIZE[0], PAD_SIZE[1], PAD_YAW_RANGE, f"pad{i}")
+        pads.append(
+            Table(name=f"pad{i}", x=x, y=y, yaw=yaw, size=tuple(float(v) for v in PAD_SIZE), top_z=main.top_z + PAD_SIZE[2])  # type: ignore[arg-type]
+        )
+
+    # Sizes first (fixed number of draws per object), then poses, obstacles before blocks.
+    bj = BLOCK_SIZE_JITTER
+    block_sizes = []
+    for _ in range(n_blocks):
+        s = [float(BLOCK_SIZE[k] * rng.uniform(1 - bj, 1 + bj)) for k in range(3)]
+        s[0] = min(s[0], BLOCK_MAX_SX)
+        block_sizes.append(tuple(s))
+    obstacle_sizes = [
+        (float(OBSTACLE_SX), float(rng.uniform(*OBSTACLE_SY_RANGE)), float(rng.uniform(*OBSTACLE_SZ_RANGE)))
+        for _ in range(n_obstacles)
+    ]
+    obstacles = []
+    for i, s in enumerate(obstacle_sizes):
+        start = sample(s[0], s[1], OBJECT_YAW_RANGE, f"o{i}")
+        obstacles.append(Object(name=f"o{i}", kind="obstacle", size=s, parent=main.name, start=start))  # type: ignore[arg-type]
+    blocks = []
+    for i, s in enumerate(block_sizes):
+        start = sample(s[0], s[1], OBJECT_YAW_RANGE, f"b{i}")
+        blocks.append(Object(name=f"b{i}", kind="block", size=s, parent=main.name, start=start))  # type: ignore[arg-type]
+
+    scene = Scene(tables=(main, *pads), robots=tuple(robots), objects=(*blocks, *obstacles))
+    scene.validate()
+    return scene

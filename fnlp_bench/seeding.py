@@ -1,0 +1,185 @@
+"""Nominal initial values for every variable of a Factored-NLP.
+
+SLSQP is a local method: its verdict depends on where it starts (``../shared/DESIGN.md`` §2,
+prototype note 1).  The seed of an NLP is computed once, when it is built, by replaying the
+action sequence symbolically:
+
+* objects keep their start pose until they are picked; a picked object is grasped at the middle
+  of the grasp depth range, centred between the fingers, with the grasp offset along its long
+  side chosen to bring the grasp point closest to the robot's shoulder;
+* a place on a pad or an object puts the object's centre over the support's centre, a place on the
+  main table puts it straight below where the gripper holds it, keeping its world yaw;
+* a handover happens at the midpoint of the two shoulders, at shoulder height, the object's long
+  axis along the line between the robots;
+* for every acting robot, the joint angles come from a batched damped-least-squares inverse
+  kinematics of the required top-grasp frame (position, vertical grasp axis and yaw), started from
+  several seeds (the home pose with joint 1 aimed at the target, and random configurations);
+  idle robots keep their previous configuration.
+
+The seeds are only initial values; every variable stays free in the solve.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import geometry as geo
+from . import robot as rb
+
+_FLIP = np.diag([1.0, -1.0, -1.0])
+
+
+def _target_rotation(theta: float) -> np.ndarray:
+    return geo.rotz(theta) @ _FLIP
+
+
+def ik_top_grasp(base: np.ndarray, p_target: np.ndarray, theta: float, rng: np.random.Generator,
+                 n_seeds: int = 8, iters: int = 80, q_prev: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, float]:
+    """Joint angles placing the grasp frame at ``p_target`` (world, m) pointing down with yaw ``theta``.
+
+    Batched damped least squares over ``n_seeds`` starts, joint limits enforced by clipping.
+    Returns ``(q, error)`` with ``error`` = position error (m) + orientation error (rad) of the best
+    start; ``q`` is returned even when the target is out of reach (it is then the closest found).
+    """
+    Rt = _target_rotation(theta)
+    lo, hi = rb.JOINT_LOWER, rb.JOINT_UPPER
+    local = np.linalg.solve(base, np.append(p_target, 1.0))[:3]
+    aim = np.arctan2(local[1], local[0])
+    seeds = [rb.HOME.copy()]
+    s0 = rb.HOME.copy()
+    s0[0] = np.clip(aim, lo[0], hi[0])
+    s0[6] = np.clip(geo.wrap(theta - (np.arctan2(base[1, 0], base[0, 0]) + s0[0]) + np.pi / 4 + np.pi), lo[6], hi[6])
+    seeds.append(s0)
+    s1 = s0.copy()
+    s1[6] = np.clip(geo.wrap(s0[6] + np.pi), lo[6], hi[6])
+    seeds.append(s1)
+    if q_prev is not None:
+        seeds.append(np.asarray(q_prev, float).copy())
+    while len(seeds) < n_seeds:
+        seeds.append(rng.uniform(lo, hi))
+    q = np.clip(np.array(seeds), lo, hi)
+    B = len(q)
+    bases = np.broadcast_to(base, (B, 4, 4))
+    lam = 1e-2
+    for _ in range(iters):
+        p, R, Jp, Jw = rb.grasp_kinematics(q, bases)
+        ep = p_target[None] - p
+        # orientation error (world frame): 0.5 * sum_i R_i x Rt_i
+        ew = 0.5 * np.cross(R.transpose(0, 2, 1), Rt.T[None]).sum(axis=1)
+        e = np.concatenate([ep, ew], axis=1)  # (B,6)
+        err = np.linalg.norm(ep, axis=1) + np.linalg.norm(ew, axis=1)
+        if np.min(err) < 1e-6:
+            break
+        J = np.concatenate([Jp, Jw], axis=1)  # (B,6,7)
+        JJt = J @ J.transpose(0, 2, 1) + lam * np.eye(6)[None]
+        dq = (J.transpose(0, 2, 1) @ np.linalg.solve(JJt, e[..., None]))[..., 0]
+        n = np.linalg.norm(dq, axis=1, keepdims=True)
+        dq *= np.minimum(1.0, 0.5 / np.maximum(n, 1e-12))
+        q = np.clip(q + dq, lo, hi)
+    p, R, _, _ = rb.grasp_kinematics(q, bases)
+    ep = p_target[None] - p
+    ew = 0.5 * np.cross(R.transpose(0, 2, 1), Rt.T[None]).sum(axis=1)
+    err = np.linalg.norm(ep, axis=1) + np.linalg.norm(ew, axis=1)
+    # prefer converged solutions closest to home
+    ok = err < 1e-4
+    if np.any(ok):
+        cost = np.where(ok, np.linalg.norm(q - rb.HOME, axis=1), np.inf)
+        i = int(np.argmin(cost))
+    else:
+        i = int(np.argmin(err))
+    return q[i].copy(), float(err[i])
+
+
+def compute_seeds(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
+    """Nominal value of every variable of ``nlp`` (see the module docstring)."""
+    from .nlp import vname, _grasp_box, _pos_box, _is_table
+
+    scene = nlp.scene
+    rng = np.random.default_rng(rng_seed)
+    robots = [r.name for r in scene.robots]
+    objects = [o.name for o in scene.objects]
+    shoulders = {r: rb.shoulder_point(nlp.bases[r]) for r in robots}
+    q_cur = {r: rb.HOME.copy() for r in robots}
+    pose_cur: dict[str, np.ndarray] = {}
+    rel_cur: dict[str, np.ndarray] = {}
+    for o in objects:
+        obj = scene.object(o)
+        pose_cur[o] = np.array(scene.object_start_world(o), dtype=float)
+        rel_cur[o] = np.array([obj.start[0], obj.start[1], obj.size[2] / 2, obj.start[2]])
+    seeds: dict[str, np.ndarray] = {}
+    ik_error: dict[str, float] = {}
+
+    def support_pose(s: str) -> np.ndarray:
+        if _is_table(scene, s):
+            t = scene.table(s)
+            return np.array([t.x, t.y, t.top_z, t.yaw])
+        return pose_cur[s]
+
+    def grasp_rel(o: str, robot: str, pose: np.ndarray) -> np.ndarray:
+        lo, hi = _grasp_box(scene.object(o).size)
+        a = 0.5 * (lo + hi)
+        theta = pose[3] - a[3]
+        u = geo.rotz(theta)[:3, 0]
+        a[0] = np.clip(u @ (pose[:3] - shoulders[robot]), lo[0], hi[0])
+        return a
+
+    def gripper_target(pose: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, float]:
+        theta = pose[3] - a[3]
+        return pose[:3] - geo.rotz(theta) @ a[:3], theta
+
+    def solve_ik(robot: str, pose: np.ndarray, a: np.ndarray, t: int) -> None:
+        p, theta = gripper_target(pose, a)
+        q, err = ik_top_grasp(nlp.bases[robot], p, theta, rng, q_prev=q_cur[robot])
+        q_cur[robot] = q
+        ik_error[vname("q", robot, t)] = err
+
+    def record(t: int) -> None:
+        for r in robots:
+            seeds[vname("q", r, t)] = q_cur[r].copy()
+        for o in objects:
+            seeds[vname("A", o, t)] = pose_cur[o].copy()
+            seeds[vname("a", o, t)] = rel_cur[o].copy()
+
+    record(0)
+    for t, act in enumerate(nlp.actions, start=1):
+        o = act.obj
+        if act.kind == "pick":
+            a = grasp_rel(o, act.robot, pose_cur[o])
+            solve_ik(act.robot, pose_cur[o], a, t)
+            rel_cur[o] = a
+        elif act.kind == "place":
+            obj = scene.object(o)
+            S = support_pose(act.target)
+            lo, hi = _pos_box(scene, obj, act.target)
+            if _is_table(scene, act.target) and scene.table(act.target).size[0] > 0.5:
+                rel = geo.inverse_compose(S, pose_cur[o])
+            else:
+                rel = np.zeros(4)
+                rel[3] = geo.wrap(pose_cur[o][3] - S[3])
+            rel[:3] = np.clip(rel[:3], lo[:3], hi[:3])
+            new_pose, _, _ = geo.compose(S, rel)
+            solve_ik(act.robot, new_pose, rel_cur[o], t)
+            pose_cur[o] = new_pose
+            rel_cur[o] = rel
+        elif act.kind == "handover":
+            r, w = act.robot, act.target
+            mid = 0.5 * (shoulders[r] + shoulders[w])
+            d = shoulders[w] - shoulders[r]
+            yaw = np.arctan2(d[1], d[0]) - np.pi / 2
+            new_pose = np.array([mid[0], mid[1], mid[2], yaw])
+            # keep the giver's grasp, choose the receiver's grasp offset
+            solve_ik(r, new_pose, rel_cur[o], t)
+            a_w = grasp_rel(o, w, new_pose)
+            if abs(a_w[0] - rel_cur[o][0]) < 0.04:
+                a_w[0] = -np.sign(rel_cur[o][0] or 1.0) * abs(a_w[0] if abs(a_w[0]) > 0.02 else 0.04)
+                lo, hi = _grasp_box(scene.object(o).size)
+                a_w[0] = np.clip(a_w[0], lo[0], hi[0])
+            solve_ik(w, new_pose, a_w, t)
+            pose_cur[o] = new_pose
+            rel_cur[o] = a_w
+        # objects resting on a moved object: the only movable parent is the acted object, whose
+        # children cannot exist (it must be clear to be picked), so nothing else moves.
+        record(t)
+    nlp.ik_error = ik_error
+    return seeds

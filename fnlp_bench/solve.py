@@ -1,0 +1,538 @@
+"""Feasibility of a variable-induced subgraph with SciPy's SLSQP on a reduced problem.
+
+``solve(nlp, subset)`` decides whether ``G[subset]`` (the variables ``subset`` and every
+constraint whose variables all lie in it) is feasible.
+
+Reduction (``../shared/DESIGN.md`` §2): SLSQP only sees the free degrees of freedom.
+
+1. Box-shaped unary constraints become bounds: ``Ref`` fixes a variable (a relative pose at its
+   start value, ``q[r,0]`` at home), ``Grasp`` and ``Pos`` bound components (``Pos`` fixes the
+   height).  Joint limits bound every ``q``.
+2. ``Equal`` chains present in the subgraph are merged into one variable (union-find), with the
+   intersection of their members' bounds.
+3. ``PoseDiff(A, a, parent)`` present in the subgraph *defines* ``A = parent ∘ a`` (a forest: each
+   ``A`` has one PoseDiff; supports form no cycles), so ``A`` is substituted; for a gripper parent
+   the two rows "grasp axis vertical" and the row "pointing down" stay as constraints.
+4. Every other constraint (``Kin``, ``Collision``) stays a constraint.  Rows that depend on no free
+   variable are evaluated once: violated ⇒ infeasible, satisfied ⇒ dropped.
+
+Verdict: feasible iff some restart reaches ``max violation <= tol`` (``FEASIBILITY_TOL``) of the
+*reduced* rows and bounds; the witness is then mapped back to every original variable of the
+subgraph and checked against every original constraint (``nlp.max_violation``).  A restart is
+abandoned early when the violation stalls (not down by 10 % over ``STALL_WINDOW`` iterations).
+Restarts: 0 = the NLP's seeds (or a given warm start), 1 = seeds with joint noise
+(σ = 0.3 rad) and random relative poses within their bounds, ≥ 2 = random joint angles within
+limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Iterable
+
+import numpy as np
+from scipy.optimize import minimize
+
+from . import geometry as geo
+from . import robot as rb
+from .nlp import Constraint, FactoredNLP, RobotKin, robot_kin
+
+FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
+DEFAULT_RESTARTS = 3
+MAX_ITER = 150
+STALL_WINDOW = 8
+STALL_RATIO = 0.9
+REGULARISER = 1e-6  #: weight of 0.5 * ||x - x0||^2
+SLSQP_ACC = 1e-10
+
+
+@dataclass
+class SolveResult:
+    """Outcome of :func:`solve` (times in seconds, violations in m / rad)."""
+
+    feasible: bool
+    witness: dict[str, np.ndarray] | None
+    max_violation: float
+    iterations: int
+    restarts: int
+    solve_time_s: float
+    n_variables: int
+    n_constraints: int
+    n_free_variables: int
+    n_rows: int
+    certificate: str | None = None
+    status: str = ""
+
+    def summary(self) -> dict:
+        return {
+            "feasible": self.feasible,
+            "max_violation": self.max_violation,
+            "iterations": self.iterations,
+            "restarts": self.restarts,
+            "solve_time_s": self.solve_time_s,
+            "n_variables": self.n_variables,
+            "n_constraints": self.n_constraints,
+            "n_free_variables": self.n_free_variables,
+            "n_rows": self.n_rows,
+            "certificate": self.certificate,
+            "status": self.status,
+        }
+
+
+class _Infeasible(Exception):
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+class _Stop(Exception):
+    pass
+
+
+@dataclass
+class _VarMap:
+    """How a variable's value is obtained from the free vector."""
+
+    kind: str  # 'q' | 'a' | 'A' | 'A-def'
+    const: np.ndarray  # value of fixed components
+    idx: np.ndarray  # free index per component, -1 if fixed
+    define: Constraint | None = None  # PoseDiff that defines an A
+
+
+class ReducedProblem:
+    """The solver-side problem of ``G[subset]`` (see the module docstring)."""
+
+    def __init__(self, nlp: FactoredNLP, subset: Iterable[str]):
+        self.nlp = nlp
+        self.subset = sorted(set(subset), key=lambda n: nlp._index[n])
+        S = set(self.subset)
+        self.constraints = nlp.induced_constraints(S)
+        self.maps: dict[str, _VarMap] = {}
+        lower: list[float] = []
+        upper: list[float] = []
+
+        def new_slots(n, lo, hi):
+            start = len(lower)
+            lower.extend(lo)
+            upper.extend(hi)
+            return np.arange(start, start + n)
+
+        # --- unary bounds per variable ------------------------------------------------------
+        vb: dict[str, list[np.ndarray]] = {n: [np.full(nlp.variable(n).dim, -np.inf), np.full(nlp.variable(n).dim, np.inf)]
+                                          for n in self.subset}
+        for n in self.subset:
+            if n in nlp.bounds:
+                vb[n] = [nlp.bounds[n][0].copy(), nlp.bounds[n][1].copy()]
+        equal: list[tuple[str, str]] = []
+        posediff: dict[str, Constraint] = {}
+        kept: list[Constraint] = []
+        for c in self.constraints:
+            if c.type in ("Ref", "Grasp", "Pos"):
+                lo, hi = c.bounds()
+                b = vb[c.variables[0]]
+                b[0] = np.maximum(b[0], lo)
+                b[1] = np.minimum(b[1], hi)
+                if c.type == "Ref" and not c.variables[0].startswith("q["):
+                    # fixed yaw: keep the exact value (no wrap problem since lo == hi)
+                    pass
+            elif c.type == "Equal":
+                equal.append(c.variables)
+            elif c.type == "PoseDiff":
+                posediff[c.variables[0]] = c
+                if c.subtype == "gripper":
+                    kept.append(c)  # its upright/downward rows stay
+            else:
+                kept.append(c)
+        # --- union-find over Equal chains ---------------------------------------------------
+        parent = {n: n for n in self.subset}
+
+        def find(x):
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        for u, v in equal:
+            ru, rv = find(u), find(v)
+            if ru != rv:
+                parent[rv] = ru
+        cls_b: dict[str, list[np.ndarray]] = {}
+        for n in self.subset:
+            r = find(n)
+            if r not in cls_b:
+                cls_b[r] = [vb[n][0].copy(), vb[n][1].copy()]
+            else:
+                cls_b[r][0] = np.maximum(cls_b[r][0], vb[n][0])
+                cls_b[r][1] = np.minimum(cls_b[r][1], vb[n][1])
+        self.infeasible_reason: str | None = None
+        for r, (lo, hi) in cls_b.items():
+            if np.any(lo > hi + 1e-9):
+                self.infeasible_reason = f"empty domain for {r} (bounds of an Equal chain conflict)"
+        # --- free slots ---------------------------------------------------------------------
+        rep_map: dict[str, _VarMap] = {}
+        for n in self.subset:
+            v = nlp.variable(n)
+            if v.kind == "A" and n in posediff:
+                self.maps[n] = _VarMap("A-def", np.zeros(4), np.full(4, -1), posediff[n])
+                continue
+            r = find(n)
+            if r in rep_map:
+                self.maps[n] = rep_map[r]
+                continue
+            lo, hi = cls_b[r]
+            fixed = np.isclose(lo, hi, rtol=0.0, atol=1e-12)
+            idx = np.full(v.dim, -1)
+            free = np.nonzero(~fixed)[0]
+            if len(free):
+                idx[free] = new_slots(len(free), lo[free], hi[free])
+            const = np.where(fixed, lo, 0.0)
+            m = _VarMap(v.kind, const, idx)
+            rep_map[r] = m
+            self.maps[n] = m
+        self.n_free = len(lower)
+        self.lower = np.array(lower, dtype=float)
+        self.upper = np.array(upper, dtype=float)
+        self.kept = kept
+        # order for defined A's (supports first)
+        self._order: list[str] = []
+        seen: set[str] = set()
+
+        def visit(n):
+            if n in seen:
+                return
+            seen.add(n)
+            m = self.maps[n]
+            if m.kind == "A-def":
+                for u in m.define.variables[1:]:
+                    visit(u)
+            self._order.append(n)
+
+        for n in self.subset:
+            visit(n)
+        # constant rows
+        self.rows: list[Constraint] = []
+        self._const_checked = False
+        self.n_eq = 0
+        self.n_in = 0
+        const_vars = {n for n in self.subset if self._is_constant(n)}
+        self._const_rows: list[Constraint] = []
+        for c in kept:
+            if all(u in const_vars for u in c.variables):
+                self._const_rows.append(c)
+            else:
+                self.rows.append(c)
+        for c in self.rows:
+            ne, ni = self._row_counts(c)
+            self.n_eq += ne
+            self.n_in += ni
+        self._cache_key: bytes | None = None
+        self._cache_val = None
+
+    # ------------------------------------------------------------------------------------
+    def _is_constant(self, n: str, _memo: dict | None = None) -> bool:
+        m = self.maps[n]
+        if m.kind != "A-def":
+            return bool(np.all(m.idx < 0))
+        return all(self._is_constant(u) for u in m.define.variables[1:])
+
+    @staticmethod
+    def _row_counts(c: Constraint) -> tuple[int, int]:
+        if c.type == "PoseDiff":  # gripper: only the upright rows remain
+            return 2, 1
+        return c.n_eq, c.n_ineq
+
+    # ------------------------------------------------------------------------------------
+    def values(self, x: np.ndarray, with_jac: bool = True):
+        """Values of every subgraph variable (and d value / d x, dense) at free vector ``x``."""
+        vals: dict[str, np.ndarray] = {}
+        jacs: dict[str, np.ndarray] = {}
+        kins: dict[str, RobotKin] = {}
+        n = self.n_free
+        for name in self._order:
+            m = self.maps[name]
+            if m.kind != "A-def":
+                val = m.const.copy()
+                free = m.idx >= 0
+                val[free] = x[m.idx[free]]
+                vals[name] = val
+                if with_jac:
+                    D = np.zeros((len(val), n))
+                    D[np.nonzero(free)[0], m.idx[free]] = 1.0
+                    jacs[name] = D
+                if m.kind == "q":
+                    kins[name] = robot_kin(val, self.nlp.bases[self.nlp.variable(name).entity])
+                continue
+            c = m.define
+            frame = c.params["frame"]
+            a_name = c.variables[1]
+            a = vals[a_name]
+            if frame.kind == "table":
+                pose, _, Jr = geo.compose(np.asarray(frame.pose), a)
+                Jpar = None
+            elif frame.kind == "object":
+                pname = c.variables[frame.arg]
+                pose, Jp_, Jr = geo.compose(vals[pname], a)
+                Jpar = (pname, Jp_)
+            else:
+                qname = c.variables[frame.arg]
+                k = kins[qname]
+                pose, Jq, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, a)
+                Jpar = (qname, Jq)
+            vals[name] = pose
+            if with_jac:
+                D = Jr @ jacs[a_name]
+                if Jpar is not None:
+                    D = D + Jpar[1] @ jacs[Jpar[0]]
+                jacs[name] = D
+        return vals, jacs, kins
+
+    def _args(self, c: Constraint, vals, kins):
+        return [kins[u] if u.startswith("q[") else vals[u] for u in c.variables]
+
+    def check_constant_rows(self, tol: float) -> str | None:
+        if not self._const_rows:
+            return None
+        vals, _, kins = self.values(np.zeros(self.n_free), with_jac=False)
+        for c in self._const_rows:
+            h, _ = c.evaluate(self._args(c, vals, kins))
+            if c.type == "PoseDiff":
+                h = h[4:]
+                ne = 2
+            else:
+                ne = c.n_eq
+            viol = max(float(np.max(np.abs(h[:ne]))) if ne else 0.0,
+                       float(np.max(h[ne:])) if len(h) > ne else 0.0)
+            if viol > tol:
+                return f"constant constraint violated by {viol:.3g}: {c.name}"
+        return None
+
+    def evaluate(self, x: np.ndarray):
+        """(h_eq, J_eq, h_in, J_in) at ``x`` (``h_in <= 0`` feasible), cached per ``x``."""
+        key = x.tobytes()
+        if key == self._cache_key:
+            return self._cache_val
+        vals, jacs, kins = self.values(x)
+        heq = np.empty(self.n_eq)
+        hin = np.empty(self.n_in)
+        Jeq = np.zeros((self.n_eq, self.n_free))
+        Jin = np.zeros((self.n_in, self.n_free))
+        ie = ii = 0
+        for c in self.rows:
+            h, blocks = c.evaluate(self._args(c, vals, kins))
+            if c.type == "PoseDiff":
+                h = h[4:]
+                blocks = [b[4:] if b is not None else None for b in blocks]
+                ne = 2
+            else:
+                ne = c.n_eq
+            J = np.zeros((len(h), self.n_free))
+            for u, b in zip(c.variables, blocks):
+                if b is None:
+                    continue
+                J += b @ jacs[u]
+            if ne:
+                heq[ie:ie + ne] = h[:ne]
+                Jeq[ie:ie + ne] = J[:ne]
+                ie += ne
+            ni = len(h) - ne
+            if ni:
+                hin[ii:ii + ni] = h[ne:]
+                Jin[ii:ii + ni] = J[ne:]
+                ii += ni
+        out = (heq, Jeq, hin, Jin)
+        self._cache_key, self._cache_val = key, out
+        return out
+
+    def violation(self, x: np.ndarray) -> float:
+        heq, _, hin, _ = self.evaluate(x)
+        v = 0.0
+        if len(heq):
+            v = max(v, float(np.max(np.abs(heq))))
+        if len(hin):
+            v = max(v, float(np.max(hin)))
+        if self.n_free:
+            v = max(v, float(np.max(self.lower - x)), float(np.max(x - self.upper)))
+        return v
+
+    def x_from_values(self, values: dict[str, np.ndarray]) -> np.ndarray:
+        """Free vector from per-variable values (missing values: midpoint of bounds / zero)."""
+        x = np.zeros(self.n_free)
+        filled = np.zeros(self.n_free, dtype=bool)
+        for name in self.subset:
+            m = self.maps[name]
+            if m.kind == "A-def" or name not in values:
+                continue
+            free = m.idx >= 0
+            x[m.idx[free]] = np.asarray(values[name])[free]
+            filled[m.idx[free]] = True
+        return self.clip(x)
+
+    def clip(self, x: np.ndarray) -> np.ndarray:
+        lo = np.where(np.isfinite(self.lower), self.lower, -1e9)
+        hi = np.where(np.isfinite(self.upper), self.upper, 1e9)
+        return np.clip(x, lo, hi)
+
+    # -- sound necessary conditions -----------------------------------------------------------
+    def reach_certificate(self) -> str | None:
+        """A reach bound violated by a Kin constraint ⇒ infeasible for certain (else None)."""
+        for c in self.rows:
+            if c.type != "Kin":
+                continue
+            sides = [(c.params["old"], c.variables[0]), (c.params["new"], c.variables[1])]
+            grippers = [(f, a) for f, a in sides if f.kind == "gripper"]
+            others = [(f, a) for f, a in sides if f.kind != "gripper"]
+            if len(grippers) == 2:
+                (f1, a1), (f2, a2) = grippers
+                s1 = rb.shoulder_point(self.nlp.bases[f1.entity])
+                s2 = rb.shoulder_point(self.nlp.bases[f2.entity])
+                gap = np.linalg.norm(s1 - s2) - 2 * rb.MAX_REACH - self._rel_radius(a1) - self._rel_radius(a2)
+                if gap > 0:
+                    return f"handover out of reach by {gap:.3f} m: {c.name}"
+                continue
+            if len(grippers) != 1 or others[0][0].kind != "table":
+                continue
+            (fg, ag), (ft, at) = grippers[0], others[0]
+            lo, hi = self._rel_box(at)
+            if lo is None:
+                continue
+            sh = rb.shoulder_point(self.nlp.bases[fg.entity])
+            d = _point_box_distance(sh, np.asarray(ft.pose), lo[:3], hi[:3])
+            gap = d - rb.MAX_REACH - self._rel_radius(ag)
+            if gap > 0:
+                return f"{fg.entity} cannot reach {c.variables[0].split('[')[1].split(',')[0]}: beyond reach by {gap:.3f} m: {c.name}"
+        return None
+
+    def _rel_box(self, name: str):
+        m = self.maps[name]
+        lo = m.const.copy()
+        hi = m.const.copy()
+        free = m.idx >= 0
+        lo[free] = self.lower[m.idx[free]]
+        hi[free] = self.upper[m.idx[free]]
+        if not np.all(np.isfinite(lo[:3])) or not np.all(np.isfinite(hi[:3])):
+            return None, None
+        return lo, hi
+
+    def _rel_radius(self, name: str) -> float:
+        lo, hi = self._rel_box(name)
+        if lo is None:
+            return np.inf
+        return float(np.linalg.norm(np.maximum(np.abs(lo[:3]), np.abs(hi[:3]))))
+
+
+def _point_box_distance(p: np.ndarray, frame_pose: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+    """Distance from world point ``p`` to the box ``[lo, hi]`` given in the frame ``frame_pose``."""
+    R = geo.rotz(frame_pose[3])
+    local = R.T @ (p - frame_pose[:3])
+    d = np.maximum(np.maximum(lo - local, local - hi), 0.0)
+    return float(np.linalg.norm(d))
+
+
+def _restart_x0(rp: ReducedProblem, k: int, base_values: dict[str, np.ndarray], rng: np.random.Generator) -> np.ndarray:
+    x = rp.x_from_values(base_values)
+    if k == 0:
+        return x
+    lo = np.where(np.isfinite(rp.lower), rp.lower, x - 0.1)
+    hi = np.where(np.isfinite(rp.upper), rp.upper, x + 0.1)
+    is_q = np.zeros(rp.n_free, dtype=bool)
+    for name in rp.subset:
+        m = rp.maps[name]
+        if m.kind == "q":
+            is_q[m.idx[m.idx >= 0]] = True
+    if k == 1:
+        x = x.copy()
+        x[is_q] += rng.normal(0.0, 0.3, size=int(is_q.sum()))
+        x[~is_q] = rng.uniform(lo[~is_q], hi[~is_q])
+    else:
+        x = x.copy()
+        x[is_q] = rng.uniform(lo[is_q], hi[is_q])
+        x[~is_q] = rng.uniform(lo[~is_q], hi[~is_q])
+    return rp.clip(x)
+
+
+def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: int = DEFAULT_RESTARTS,
+          tol: float = FEASIBILITY_TOL, seed: int = 0, warm_start: dict[str, np.ndarray] | None = None,
+          max_iter: int = MAX_ITER, certify: bool = True) -> SolveResult:
+    """Decide feasibility of ``G[subset]`` (the whole NLP when ``subset`` is None)."""
+    t0 = time.perf_counter()
+    names = nlp.variable_names if subset is None else list(subset)
+    rp = ReducedProblem(nlp, names)
+    n_cons = len(rp.constraints)
+
+    def result(feasible, witness, viol, iters, nrest, cert=None, status=""):
+        return SolveResult(feasible, witness, float(viol), iters, nrest, time.perf_counter() - t0, len(names),
+                           n_cons, rp.n_free, rp.n_eq + rp.n_in, cert, status)
+
+    if rp.infeasible_reason:
+        return result(False, None, np.inf, 0, 0, rp.infeasible_reason, "certified")
+    reason = rp.check_constant_rows(tol)
+    if reason:
+        return result(False, None, np.inf, 0, 0, reason, "certified")
+    if certify:
+        reason = rp.reach_certificate()
+        if reason:
+            return result(False, None, np.inf, 0, 0, reason, "certified")
+
+    base_values = dict(nlp.seeds)
+    if warm_start:
+        base_values.update(warm_start)
+    rng = np.random.default_rng(seed)
+    total_iters = 0
+    best_v = np.inf
+    for k in range(max(1, restarts)):
+        x0 = _restart_x0(rp, k, base_values, rng)
+        x, v, iters = _slsqp(rp, x0, tol, max_iter)
+        total_iters += iters
+        best_v = min(best_v, v)
+        if v <= tol:
+            witness = _witness(rp, x)
+            full_v = nlp.max_violation(witness, names)
+            if full_v <= 10 * tol:
+                return result(True, witness, full_v, total_iters, k + 1, None, "solved")
+            best_v = min(best_v, full_v)
+    return result(False, None, best_v, total_iters, max(1, restarts), None, "not solved")
+
+
+def _witness(rp: ReducedProblem, x: np.ndarray) -> dict[str, np.ndarray]:
+    vals, _, _ = rp.values(x, with_jac=False)
+    return {k: v.copy() for k, v in vals.items()}
+
+
+def _slsqp(rp: ReducedProblem, x0: np.ndarray, tol: float, max_iter: int) -> tuple[np.ndarray, float, int]:
+    """One SLSQP run; returns (best x, its max violation, iterations)."""
+    if rp.n_free == 0:
+        return x0, rp.violation(x0), 0
+    xr = x0.copy()
+    w = REGULARISER
+    hist: list[float] = []
+    best = {"x": x0.copy(), "v": rp.violation(x0)}
+    if best["v"] <= tol:
+        return best["x"], best["v"], 0
+
+    def cb(xk):
+        v = rp.violation(xk)
+        hist.append(v)
+        if v < best["v"]:
+            best["x"], best["v"] = xk.copy(), v
+        if v <= tol:
+            raise _Stop
+        if len(hist) > STALL_WINDOW and v > STALL_RATIO * hist[-1 - STALL_WINDOW]:
+            raise _Stop
+
+    cons = []
+    if rp.n_eq:
+        cons.append({"type": "eq", "fun": lambda x: rp.evaluate(x)[0], "jac": lambda x: rp.evaluate(x)[1]})
+    if rp.n_in:
+        cons.append({"type": "ineq", "fun": lambda x: -rp.evaluate(x)[2], "jac": lambda x: -rp.evaluate(x)[3]})
+    bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None) for lo, hi in zip(rp.lower, rp.upper)]
+    try:
+        res = minimize(lambda x: 0.5 * w * float(np.sum((x - xr) ** 2)), x0, jac=lambda x: w * (x - xr),
+                       method="SLSQP", bounds=bounds, constraints=cons, callback=cb,
+                       options={"maxiter": max_iter, "ftol": SLSQP_ACC})
+        v = rp.violation(res.x)
+        if v < best["v"]:
+            best["x"], best["v"] = res.x.copy(), v
+    except _Stop:
+        pass
+    return best["x"], best["v"], len(hist)
