@@ -237,7 +237,8 @@ of links 1 and 2), ``O_k`` the origin of ``panda_link{k}`` and ``G`` the grasp-t
 * ``|O6->G|``: 0.088 m then 0.107 + 0.105 = 0.212 m along the joint-7 axis -> ``0.2295`` (max over q7).
 
 (The plain sum of segment lengths, 1.091 m, is also sound but much looser.)  This bound is attained
-only if the three rigid segments are collinear; random sampling within limits gets within ~1-2 cm.
+only if the three rigid segments are collinear; 10000 random configurations within the joint
+limits already reach 0.9487 m.
 """
 
 

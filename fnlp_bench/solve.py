@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from . import geometry as geo
 from . import robot as rb
-from .nlp import Constraint, FactoredNLP, RobotKin, robot_kin
+from .nlp import COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, robot_kin
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -45,6 +45,23 @@ STALL_WINDOW = 8
 STALL_RATIO = 0.9
 REGULARISER = 1e-6  #: weight of 0.5 * ||x - x0||^2
 SLSQP_ACC = 1e-10
+#: m; every collision sphere of a Panda lies within this distance of its shoulder point (max over
+#: 200k uniform random configurations: 0.983 m, plus 5 cm).  Robot rows against constant boxes
+#: farther away than this can never be active and are dropped from the solver's problem.
+SPHERE_ENVELOPE = 1.03
+
+
+def limit_blas_threads() -> None:
+    """One BLAS thread per process: SLSQP's small dense solves are 5-10x slower with more."""
+    global _BLAS_LIMITED
+    if not _BLAS_LIMITED:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(1, user_api="blas")
+        _BLAS_LIMITED = True
+
+
+_BLAS_LIMITED = False
 
 
 @dataclass
@@ -222,12 +239,40 @@ class ReducedProblem:
                 self._const_rows.append(c)
             else:
                 self.rows.append(c)
+        self.n_pruned = 0
+        if self.rows:
+            self._prune_far_rows(const_vars)
         for c in self.rows:
             ne, ni = self._row_counts(c)
             self.n_eq += ne
             self.n_in += ni
         self._cache_key: bytes | None = None
         self._cache_val = None
+
+    def _prune_far_rows(self, const_vars: set[str]) -> None:
+        """Drop robot rows against constant boxes beyond the robot's sphere envelope (never active)."""
+        need = [c for c in self.rows if c.type == "Collision" and c.subtype in ("robot-object", "robot-table")]
+        if not need:
+            return
+        vals, _, _ = self.values(np.zeros(self.n_free), with_jac=False)
+        keep = []
+        for c in self.rows:
+            if c.type == "Collision" and c.subtype in ("robot-object", "robot-table"):
+                if c.subtype == "robot-object":
+                    if c.variables[1] not in const_vars:
+                        keep.append(c)
+                        continue
+                    box = vals[c.variables[1]]
+                else:
+                    box = np.asarray(c.params["box"])
+                half = np.asarray(c.params["half"])
+                sh = rb.shoulder_point(self.nlp.bases[self.nlp.variable(c.variables[0]).entity])
+                d = _point_box_distance(sh, box, -half, half)
+                if d > SPHERE_ENVELOPE + COLLISION_MARGIN:
+                    self.n_pruned += 1
+                    continue
+            keep.append(c)
+        self.rows = keep
 
     # ------------------------------------------------------------------------------------
     def _is_constant(self, n: str, _memo: dict | None = None) -> bool:
@@ -455,6 +500,7 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
           tol: float = FEASIBILITY_TOL, seed: int = 0, warm_start: dict[str, np.ndarray] | None = None,
           max_iter: int = MAX_ITER, certify: bool = True) -> SolveResult:
     """Decide feasibility of ``G[subset]`` (the whole NLP when ``subset`` is None)."""
+    limit_blas_threads()
     t0 = time.perf_counter()
     names = nlp.variable_names if subset is None else list(subset)
     rp = ReducedProblem(nlp, names)

@@ -1,0 +1,101 @@
+"""Random "interesting" high-level action sequences (symbolically valid by construction).
+
+A sequence is a list of *moves*; a move carries one object to a new support and leaves every
+gripper empty:
+
+* a direct move ``pick r o; place r o s`` (2 actions), or
+* a handover move ``pick r o; handover r w o; place w o s`` (3 actions).
+
+A sequence of length ``L`` is a random composition of ``L`` into parts of 2 and 3.  The
+*goal type* decides which objects move where (``rng`` draws it uniformly unless given):
+
+* ``tower``: blocks are stacked, the first on a pad (or the table), each next one on the previous;
+* ``rearrange``: blocks move to random pads, the table, or on top of other clear blocks;
+* ``obstacle``: an obstacle is moved away first (to the table or a pad), then a tower or a
+  rearrangement follows.
+
+Robots are chosen uniformly per move (the symbolic level knows no geometry: reachability is for
+the NLP to decide).  Every generated sequence is validated with :func:`fnlp_bench.actions.simulate`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .actions import Action, SymbolicState, apply, initial_state, simulate
+from .errors import UserError
+from .scene import Scene
+
+GOAL_TYPES = ("tower", "rearrange", "obstacle")
+
+
+def _compositions(L: int, rng: np.random.Generator) -> list[int]:
+    if L < 2:
+        raise UserError(f"sequence length must be >= 2 (got {L}): every move is at least pick + place")
+    options = []
+    for n3 in range(L // 3 + 1):
+        rest = L - 3 * n3
+        if rest % 2 == 0:
+            options.append([3] * n3 + [2] * (rest // 2))
+    if not options:
+        raise UserError(f"cannot compose a sequence of length {L} from moves of 2 and 3 actions")
+    parts = list(options[rng.integers(len(options))])
+    rng.shuffle(parts)
+    return parts
+
+
+def _clear(state: SymbolicState, name: str) -> bool:
+    return all(p != name for p in state.parents.values())
+
+
+def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: str | None = None) -> list[Action]:
+    """A symbolically valid sequence of exactly ``length`` actions (see the module docstring)."""
+    if len(scene.robots) < 1:
+        raise UserError("scene has no robot; add one to its 'robots' list")
+    parts = _compositions(length, rng)
+    if any(p == 3 for p in parts) and len(scene.robots) < 2:
+        parts = [2] * (length // 2) if length % 2 == 0 else parts
+    goal = goal or GOAL_TYPES[rng.integers(len(GOAL_TYPES))]
+    if goal not in GOAL_TYPES:
+        raise UserError(f"unknown goal type {goal!r}; use one of {', '.join(GOAL_TYPES)}")
+    robots = [r.name for r in scene.robots]
+    blocks = [o.name for o in scene.objects if o.kind == "block"]
+    obstacles = [o.name for o in scene.objects if o.kind == "obstacle"]
+    tables = [t.name for t in scene.tables]
+    pads = tables[1:] or tables
+    state = initial_state(scene)
+    actions: list[Action] = []
+    tower_top: str | None = None
+    order = list(rng.permutation(blocks)) if blocks else []
+    for i, n in enumerate(parts):
+        if goal == "obstacle" and i == 0 and obstacles:
+            o = obstacles[rng.integers(len(obstacles))]
+            s = tables[0] if rng.random() < 0.5 else pads[rng.integers(len(pads))]
+        else:
+            movable = [b for b in order if _clear(state, b) and b != tower_top]
+            if not movable:
+                movable = [b for b in blocks if _clear(state, b)] or [o.name for o in scene.objects]
+            o = movable[0] if goal in ("tower", "obstacle") else movable[rng.integers(len(movable))]
+            order = [b for b in order if b != o] + [o]
+            if goal in ("tower", "obstacle"):
+                if tower_top is None or not _clear(state, tower_top) or tower_top == o:
+                    s = pads[rng.integers(len(pads))] if rng.random() < 0.8 else tables[0]
+                else:
+                    s = tower_top
+                tower_top = o
+            else:
+                cands = [t for t in tables] + [b for b in blocks if b != o and _clear(state, b)]
+                s = cands[rng.integers(len(cands))]
+        r = robots[rng.integers(len(robots))]
+        move = [Action("pick", r, o)]
+        if n == 3:
+            w = [x for x in robots if x != r][rng.integers(len(robots) - 1)]
+            move.append(Action("handover", r, o, w))
+            move.append(Action("place", w, o, s))
+        else:
+            move.append(Action("place", r, o, s))
+        for a in move:
+            state = apply(state, a, scene)
+        actions.extend(move)
+    simulate(scene, actions)
+    return actions

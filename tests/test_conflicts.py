@@ -1,0 +1,524 @@
+"""Tests for fnlp_bench.conflicts on synthetic monotone set systems (deterministic, fast)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import numpy as np
+import pytest
+
+from fnlp_bench.conflicts import (
+    BudgetExceeded,
+    CachedOracle,
+    DeletionFilter,
+    Expert,
+    ModelGuided,
+    OracleStart,
+    QuickXplain,
+    Relaxation,
+    Stats,
+    SyntheticOracle,
+    Verdict,
+    bench_synthetic,
+    canonical_order,
+    certify_mis,
+    enumerate_mis,
+    graph_components,
+    minimal_sets,
+    random_mis_system,
+)
+
+# --------------------------------------------------------------------------------------
+# fixtures / helpers
+# --------------------------------------------------------------------------------------
+
+
+class PlainOracle:
+    """Monotone oracle without witnesses, witness_satisfies or warm start; returns bool."""
+
+    def __init__(self, mis):
+        self.mis = minimal_sets(mis)
+        self.calls = 0
+
+    def __call__(self, subset):
+        self.calls += 1
+        return not any(m <= subset for m in self.mis)
+
+
+def brute_force_mis(oracle, elements) -> list[frozenset]:
+    """All minimal infeasible subsets by exhaustive search (small n only)."""
+    elems = sorted(elements)
+    infeasible = []
+    for r in range(1, len(elems) + 1):
+        for c in itertools.combinations(elems, r):
+            s = frozenset(c)
+            if any(m <= s for m in infeasible):
+                continue
+            v = oracle(s)
+            feasible = v.feasible if isinstance(v, Verdict) else bool(v)
+            if not feasible:
+                infeasible.append(s)
+    return infeasible
+
+
+def as_sorted(sets) -> list[list]:
+    return sorted(sorted(s) for s in sets)
+
+
+def random_systems(seed: int, count: int, n_range=(4, 40), n_mis=(1, 5), size=(1, 5)):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        n = int(rng.integers(*n_range))
+        m = int(rng.integers(n_mis[0], n_mis[1] + 1))
+        out.append((n, random_mis_system(rng, n, m, (size[0], min(size[1], n)))))
+    return rng, out
+
+
+def noisy_scores(rng, n, mis, noise=0.1):
+    members = set().union(*mis)
+    return {i: (0.1 if i in members else 0.9) + float(rng.normal(0, noise)) for i in range(n)}
+
+
+def adversarial_scores(rng, n, mis, noise=0.05):
+    members = set().union(*mis)
+    return {i: (0.9 if i in members else 0.1) + float(rng.normal(0, noise)) for i in range(n)}
+
+
+def path_plus_mis_graph(n, mis):
+    edges = [(i, i + 1) for i in range(n - 1)]
+    for m in mis:
+        ms = sorted(m)
+        edges += list(zip(ms, ms[1:]))
+    return graph_components(edges)
+
+
+# --------------------------------------------------------------------------------------
+# brute force ground truth and enumeration
+# --------------------------------------------------------------------------------------
+
+
+def test_synthetic_oracle_matches_brute_force():
+    _, systems = random_systems(0, 40, n_range=(3, 11), n_mis=(1, 4), size=(1, 4))
+    for n, mis in systems:
+        assert as_sorted(brute_force_mis(SyntheticOracle(mis), range(n))) == as_sorted(mis)
+
+
+@pytest.mark.parametrize("reduce", [QuickXplain, DeletionFilter])
+@pytest.mark.parametrize("plain", [False, True])
+def test_enumerate_all_matches_brute_force(reduce, plain):
+    _, systems = random_systems(1, 60, n_range=(3, 13), n_mis=(1, 5), size=(1, 4))
+    for n, mis in systems:
+        raw = PlainOracle(mis) if plain else SyntheticOracle(mis, universe=range(n))
+        truth = brute_force_mis(raw, range(n))
+        res = enumerate_mis(CachedOracle(raw), range(n), max_mis=None, reduce=reduce)
+        assert as_sorted(res.mis) == as_sorted(truth)
+        assert len(set(res.mis)) == len(res.mis)
+        assert res.complete and not res.budget_hit and res.stopped_by is None
+        # every reported MSS is a maximal feasible set
+        for f in res.mss:
+            assert not any(m <= f for m in truth)
+            assert all(any(m <= f | {e} for m in truth) for e in set(range(n)) - f)
+
+
+def test_enumerate_feasible_set_is_complete_and_empty():
+    o = CachedOracle(SyntheticOracle([{0, 1}]))
+    res = enumerate_mis(o, [0, 2, 3], max_mis=None)
+    assert res.mis == [] and res.complete and res.mss == [frozenset({0, 2, 3})]
+
+
+def test_enumerate_large_max_mis_finds_all_on_bigger_systems():
+    _, systems = random_systems(2, 30, n_range=(20, 60), n_mis=(2, 6), size=(1, 4))
+    for n, mis in systems:
+        res = enumerate_mis(CachedOracle(SyntheticOracle(mis)), range(n), max_mis=100)
+        assert as_sorted(res.mis) == as_sorted(mis) and res.complete
+
+
+def test_enumerate_small_max_mis_and_budgets():
+    rng = np.random.default_rng(3)
+    checked = 0
+    while checked < 30:
+        n = int(rng.integers(10, 40))
+        mis = random_mis_system(rng, n, 6, (1, 4))
+        if len(mis) < 4:
+            continue
+        checked += 1
+        truth = set(mis)
+        res = enumerate_mis(CachedOracle(SyntheticOracle(mis)), range(n), max_mis=3)
+        assert len(res.mis) == 3 and len(set(res.mis)) == 3 and set(res.mis) <= truth
+        assert not res.complete and not res.budget_hit and res.stopped_by == "max_mis"
+        # call budget: stops early, flags it, everything reported is a true MIS
+        res = enumerate_mis(CachedOracle(SyntheticOracle(mis)), range(n), max_mis=None, budget_calls=5)
+        assert res.budget_hit and not res.complete and res.stopped_by == "budget_calls"
+        assert res.stats.calls <= 5 and set(res.mis) <= truth
+        # time budget of zero: no solver call at all
+        res = enumerate_mis(CachedOracle(SyntheticOracle(mis)), range(n), budget_time_s=0.0)
+        assert res.budget_hit and res.stopped_by == "budget_time_s" and res.mis == [] and res.stats.calls == 0
+
+
+def test_enumerate_known_mis_not_reported_again():
+    mis = [frozenset({0, 1}), frozenset({2, 3}), frozenset({4, 5, 6})]
+    res = enumerate_mis(CachedOracle(SyntheticOracle(mis)), range(8), max_mis=None, known_mis=[mis[0]])
+    assert as_sorted(res.mis) == as_sorted(mis[1:]) and res.complete
+
+
+def test_algorithm_enumerate_method():
+    _, systems = random_systems(4, 30, n_range=(6, 30))
+    for n, mis in systems:
+        for alg in (DeletionFilter, QuickXplain):
+            a = alg(SyntheticOracle(mis))
+            found = list(a.enumerate(range(n)))
+            assert as_sorted(found) == as_sorted(mis) and a.complete and a.stats.calls > 0
+        e = Expert(SyntheticOracle(mis), time_of=lambda i: i // 4)
+        found = list(e.enumerate(range(n), max_conflicts=2))
+        assert len(found) == min(2, len(mis)) and set(found) <= set(mis)
+
+
+# --------------------------------------------------------------------------------------
+# every algorithm returns a true MIS
+# --------------------------------------------------------------------------------------
+
+
+def _check_all_algorithms(raw_factory, seed):
+    rng, systems = random_systems(seed, 200)
+    for n, mis in systems:
+        truth = set(mis)
+        members = set().union(*mis)
+        o = CachedOracle(raw_factory(mis, n))
+        x = frozenset(range(n))
+        t_of = lambda i: i * 5 // n  # noqa: E731
+        graph = path_plus_mis_graph(n, mis)
+        relaxed_oracle = SyntheticOracle([m | {min(n - 1, max(m) + 1)} for m in mis])
+        algs = [
+            DeletionFilter(o),
+            QuickXplain(o),
+            DeletionFilter(o, key=lambda i: -i),
+            QuickXplain(o, key=lambda i: (i * 7) % 13),
+            Expert(o, time_of=t_of),
+            Expert(
+                o,
+                time_of=t_of,
+                relaxations=[
+                    Relaxation("even", lambda s: frozenset(i for i in s if i % 2 == 0)),
+                    Relaxation("notime", lambda s: s, decouple_time=True),
+                    Relaxation("loose", None, relaxed_oracle),
+                ],
+                components=graph,
+                reduce=QuickXplain,
+            ),
+            ModelGuided(o, noisy_scores(rng, n, mis), components=graph),
+            ModelGuided(o, noisy_scores(rng, n, mis, 0.3), reduce=QuickXplain),
+            ModelGuided(o, adversarial_scores(rng, n, mis), components=graph),
+        ]
+        for a in algs:
+            m = a.compute(x)
+            assert m in truth, (type(a).__name__, n, mis, m)
+            assert a.stats.queries > 0
+        # a random infeasible subset and a feasible subset
+        sub = frozenset(i for i in x if rng.random() < 0.7) | mis[0]
+        feas = x - {min(m) for m in mis}
+        feas = frozenset(i for i in feas if not any(mm <= feas and i in mm for mm in mis))
+        assert not any(m <= feas for m in mis)
+        for a in algs:
+            m = a.compute(sub)
+            assert m in truth and m <= sub
+            assert a.compute(feas) is None
+        os_ = OracleStart(o)
+        start = mis[int(rng.integers(len(mis)))]
+        assert os_.compute(x, start=start) == start and os_.used_start
+        assert os_.compute(x, start=start | {0, n - 1}) in truth
+        assert os_.compute(x, start=frozenset()) in truth and not os_.used_start
+        assert os_.compute(x, start=feas) in truth and not os_.used_start
+        assert os_.compute(feas, start=feas) is None
+        assert members  # sanity
+
+
+def test_all_algorithms_return_true_mis_witness_oracle():
+    _check_all_algorithms(lambda mis, n: SyntheticOracle(mis, universe=range(n), witness="grow"), seed=10)
+
+
+def test_all_algorithms_return_true_mis_plain_oracle():
+    _check_all_algorithms(lambda mis, n: PlainOracle(mis), seed=11)
+
+
+def test_oracle_start_cost_with_true_mis():
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        n = int(rng.integers(10, 80))
+        mis = random_mis_system(rng, n, 1, (1, 6))
+        raw = SyntheticOracle(mis)
+        o = CachedOracle(raw, cache=False, witness_check=False)
+        assert OracleStart(o).compute(range(n), start=mis[0]) == mis[0]
+        k = len(mis[0])
+        assert raw.calls == 1 + (k if k > 1 else 0)  # the empty set is never sent
+
+
+def test_expert_window_and_found_by():
+    # MIS lives in time steps 6..7; an element relaxation that drops odd elements cannot
+    # see it (contains 13), the full relaxation localises the window.
+    mis = [frozenset({12, 13, 15})]
+    n = 40
+    e = Expert(SyntheticOracle(mis), time_of=lambda i: i // 2, relaxations=[lambda s: frozenset(i for i in s if i % 2 == 0)])
+    assert e.compute(range(n)) == mis[0]
+    assert e.found_by == "full" and e.window == (6, 7)
+    assert e.relaxations[-1].name == "full"
+    assert e.compute(range(12)) is None and e.found_by is None
+
+
+def test_expert_relaxed_oracle_two_stage_and_stats():
+    mis = [frozenset({20, 21})]
+    relaxed = SyntheticOracle([{20, 21, 22}])  # fewer constraints: infeasible => real infeasible
+    real = SyntheticOracle(mis)
+    e = Expert(real, time_of=lambda i: i // 4, relaxations=[Relaxation("nocoll", oracle=relaxed)])
+    assert e.compute(range(40)) == mis[0]
+    assert e.found_by == "nocoll"
+    assert e.relaxed_stats["nocoll"].calls == relaxed.calls > 0
+    # two-stage: the real oracle only reduces the 3-element relaxed MIS
+    assert e.stats.calls == 3
+    e2 = Expert(SyntheticOracle(mis), time_of=lambda i: i // 4, relaxations=[Relaxation("nocoll", oracle=relaxed)], two_stage=False)
+    assert e2.compute(range(40)) == mis[0] and e2.stats.calls >= 3
+
+
+def test_expert_decouple_time_flags():
+    mis = [frozenset({5, 6})]  # both at time 1 with i // 4
+    e = Expert(SyntheticOracle(mis), time_of=lambda i: i // 4, relaxations=[lambda s: s], decouple_time=[True])
+    assert e.compute(range(16)) == mis[0] and e.found_by == "<lambda>" and e.window == (1, 1)
+    with pytest.raises(ValueError):
+        Expert(SyntheticOracle(mis), time_of=lambda i: i, relaxations=[lambda s: s], decouple_time=[True, False])
+
+
+def test_model_guided_schedule_and_cost():
+    n = 64
+    mis = [frozenset({10, 11, 12})]
+    scores = {i: (0.1 if i in mis[0] else 0.9) for i in range(n)}
+    raw = SyntheticOracle(mis)
+    mg = ModelGuided(CachedOracle(raw, cache=False, witness_check=False), scores, components=path_plus_mis_graph(n, mis))
+    assert mg.compute(range(n)) == mis[0]
+    assert raw.calls == 1 + 3  # one component check + deletion filter on it
+    assert mg.rounds == 1
+    with pytest.raises(ValueError):
+        ModelGuided(raw, scores, delta_r=1.0)
+
+
+def test_model_guided_enumerate():
+    rng, systems = random_systems(6, 60, n_range=(10, 40), n_mis=(2, 5), size=(1, 4))
+    for n, mis in systems:
+        truth = set(mis)
+        graph = path_plus_mis_graph(n, mis)
+        mg = ModelGuided(SyntheticOracle(mis), noisy_scores(rng, n, mis), components=graph)
+        found = list(mg.enumerate(range(n)))
+        assert found and len(set(found)) == len(found) and set(found) <= truth
+        assert not mg.complete
+        mg = ModelGuided(SyntheticOracle(mis), noisy_scores(rng, n, mis), components=graph)
+        found = list(mg.enumerate(range(n), exhaustive=True))
+        assert set(found) == truth and len(found) == len(truth) and mg.complete
+        mg = ModelGuided(SyntheticOracle(mis), noisy_scores(rng, n, mis), components=graph)
+        found = list(mg.enumerate(range(n), max_conflicts=1, exhaustive=True))
+        assert len(found) == 1 and found[0] in truth and mg.stopped_by == "max_mis"
+
+
+def test_disjoint_components_found_by_model_guided():
+    # Two disconnected conflicts; a component containing a found conflict is skipped.
+    mis = [frozenset({1, 2}), frozenset({20, 21})]
+    n = 30
+    edges = [(i, i + 1) for i in range(n - 1) if i not in (9, 19)]
+    scores = {i: (0.1 if i in (1, 2, 20, 21) else 0.9) for i in range(n)}
+    mg = ModelGuided(SyntheticOracle(mis), scores, components=graph_components(edges))
+    assert sorted(map(sorted, mg.enumerate(range(n)))) == [[1, 2], [20, 21]]
+
+
+# --------------------------------------------------------------------------------------
+# QuickXplain call-count bound (no cache help)
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [8, 16, 32, 64, 128, 256])
+def test_quickxplain_call_bound(n):
+    rng = np.random.default_rng(100 + n)
+    for k in (1, 2, 3, 4, 8, 16):
+        if k > n:
+            continue
+        bound = 2 * k * math.log2(n / k) + 2 * k
+        for t in range(40):
+            spread = None if t % 2 else int(rng.integers(k, n + 1))
+            mis = random_mis_system(rng, n, 1, k, spread=spread)
+            raw = SyntheticOracle(mis)
+            qx = QuickXplain(CachedOracle(raw, cache=False, witness_check=False))
+            assert qx.compute(range(n)) == mis[0]
+            assert raw.calls <= bound + 1, (n, k, raw.calls, bound)  # +1: initial check
+            assert qx.stats.calls == raw.calls
+
+
+def test_deletion_filter_call_count_exact():
+    rng = np.random.default_rng(7)
+    for n in (10, 50, 100):
+        mis = random_mis_system(rng, n, 2, 3)
+        raw = SyntheticOracle(mis)
+        df = DeletionFilter(CachedOracle(raw, cache=False, witness_check=False))
+        assert df.compute(range(n)) in set(mis)
+        assert raw.calls == n + 1 and df.stats.calls == n + 1
+
+
+# --------------------------------------------------------------------------------------
+# CachedOracle
+# --------------------------------------------------------------------------------------
+
+
+def test_cached_oracle_monotonicity_and_stats():
+    raw = SyntheticOracle([{1, 2}, {5, 6, 7}])
+    o = CachedOracle(raw)
+    assert o.feasible({0, 1, 3, 5, 6})  # call (feasible)
+    assert o.feasible({1, 3}) and o.feasible({0, 1, 3, 5, 6})  # cache: subsets
+    assert o.infeasible({1, 2, 3})  # call (infeasible)
+    assert o.infeasible({0, 1, 2, 3, 4})  # cache: superset
+    assert o.feasible(set())  # empty set: cache hit, never sent
+    assert raw.calls == 2
+    st = o.stats
+    assert (st.calls_feasible, st.calls_infeasible, st.cache_hits, st.witness_hits) == (1, 1, 4, 0)
+    assert st.calls == 2 and st.queries == 6 and st.wall_time_s >= st.solver_time_s >= 0
+    v = o.verdict({1, 3})
+    assert v.feasible and v.witness == frozenset({0, 1, 3, 5, 6})
+    assert o.known_feasible_sets() == [frozenset({0, 1, 3, 5, 6})]
+    assert o.known_infeasible_sets() == [frozenset({1, 2, 3})]
+    # antichains: a bigger feasible set replaces its subsets, a smaller infeasible its supersets
+    o.feasible({0, 1, 3, 4, 5, 6})
+    o.infeasible({1, 2})
+    assert o.n_known_feasible == 1 and o.n_known_infeasible == 1
+    o.reset_stats()
+    assert o.stats == Stats()
+
+
+def test_cached_oracle_witness_hits():
+    raw = SyntheticOracle([{1, 2}, {5, 6}], universe=range(10), witness="grow")
+    o = CachedOracle(raw)
+    v = o.verdict({0})  # witness grows to a maximal feasible set containing 0
+    assert v.feasible and {0} <= v.witness
+    w = v.witness
+    probe = frozenset(w) - {0}
+    assert o.feasible(probe)  # subset of a witness, not of the queried set {0}
+    assert o.stats.witness_hits == 1 and raw.calls == 1
+    # without witness_satisfies (or with the check off) the same query is a solver call
+    o2 = CachedOracle(SyntheticOracle([{1, 2}, {5, 6}], universe=range(10), witness="grow"), witness_check=False)
+    o2.feasible({0})
+    o2.feasible(probe)
+    assert o2.stats.witness_hits == 0 and o2.stats.calls == 2
+    o3 = CachedOracle(PlainOracle([{1, 2}]))
+    assert o3.feasible({0, 1}) and o3.infeasible({1, 2}) and not o3.witness_check
+
+
+def test_cached_oracle_warm_start():
+    raw = SyntheticOracle([{1, 2}], supports_warm_start=True)
+    o = CachedOracle(raw)
+    assert o.warm_start
+    o.feasible({0, 1})  # nothing known: no warm start
+    assert raw.warm_starts == []
+    o.feasible({0, 1, 3, 4})  # largest known-feasible subset {0, 1}
+    assert raw.warm_starts == [frozenset({0, 1})]
+    o.feasible({0, 5})  # no comparable set: most-overlapping known-feasible set
+    assert raw.warm_starts[-1] == frozenset({0, 1, 3, 4})
+    # cache off: the smallest known-feasible superset is the warm start
+    raw2 = SyntheticOracle([{1, 2}], supports_warm_start=True)
+    o2 = CachedOracle(raw2, cache=False, witness_check=False)
+    o2.feasible({0, 1, 3, 4, 5})
+    o2.feasible({0, 1, 3})
+    o2.feasible({0, 1})
+    assert raw2.warm_starts[-1] == frozenset({0, 1, 3})
+    assert not CachedOracle(SyntheticOracle([{1}])).warm_start
+
+
+def test_cached_answers_identical_to_raw():
+    rng, systems = random_systems(8, 40, n_range=(8, 40))
+    for n, mis in systems:
+        raw = SyntheticOracle(mis, universe=range(n), witness="grow")
+        cached = CachedOracle(SyntheticOracle(mis, universe=range(n), witness="grow"))
+        counter = CachedOracle(SyntheticOracle(mis), cache=False, witness_check=False)
+        for _ in range(150):
+            p = rng.random()
+            s = frozenset(i for i in range(n) if rng.random() < p)
+            expect = raw(s).feasible if s else True
+            assert cached.feasible(s) == expect == counter.feasible(s)
+            v = cached.verdict(s)
+            if v.feasible and v.witness is not None:
+                assert s <= v.witness  # any witness returned satisfies the query
+        assert cached.stats.calls < counter.stats.calls
+        assert counter.stats.calls == counter.oracle.calls
+        assert cached.stats.queries == counter.stats.queries + 150  # verdict() asked twice
+
+
+def test_cached_oracle_budget_and_bad_oracle():
+    o = CachedOracle(SyntheticOracle([{1, 2}]))
+    with o.budget(calls=1):
+        o.feasible({0})
+        o.feasible({0})  # cache hit, not a call
+        with pytest.raises(BudgetExceeded) as exc:
+            o.feasible({3})
+        assert exc.value.kind == "budget_calls"
+    o.feasible({3})  # outside the block again fine
+    with pytest.raises(TypeError):
+        CachedOracle(lambda s: "yes").feasible({1})
+    with pytest.raises(TypeError):
+        CachedOracle(o)
+
+
+def test_cached_oracle_scales_to_thousands_of_sets():
+    rng = np.random.default_rng(9)
+    n = 500
+    mis = random_mis_system(rng, n, 40, (2, 4))
+    o = CachedOracle(SyntheticOracle(mis))
+    sets = [frozenset(np.flatnonzero(rng.random(n) < rng.uniform(0.005, 0.3)).tolist()) for _ in range(3000)]
+    for s in sets:
+        o.feasible(s)
+    assert o.n_known_feasible + o.n_known_infeasible > 1000
+    t0 = time.perf_counter()
+    for s in sets[:1000]:
+        o.feasible(s)
+    per_query = (time.perf_counter() - t0) / 1000
+    assert o.stats.cache_hits >= 1000
+    assert per_query < 2e-3, per_query
+
+
+# --------------------------------------------------------------------------------------
+# certification, misc
+# --------------------------------------------------------------------------------------
+
+
+def test_certify_mis():
+    _, systems = random_systems(12, 50)
+    for n, mis in systems:
+        o = CachedOracle(SyntheticOracle(mis, universe=range(n)))
+        for m in mis:
+            assert certify_mis(o, m)
+            assert certify_mis(o, m, require_witness=True, fresh=True)
+            extra = next(i for i in range(n + 1) if i not in m)
+            assert not certify_mis(o, m | {extra})  # non-minimal superset
+            if len(m) > 1:
+                assert not certify_mis(o, m - {min(m)})  # feasible (given antichain)
+        assert not certify_mis(o, frozenset())
+    assert certify_mis(PlainOracle([{3}]), {3}, require_witness=True)
+    assert not certify_mis(PlainOracle([{1, 2}]), {1, 2}, require_witness=True)
+
+
+def test_canonical_order_mixed_types_and_minimal_sets():
+    assert canonical_order([3, 1, 2]) == [1, 2, 3]
+    mixed = canonical_order([("a", 1), 2, "b"])
+    assert len(mixed) == 3 and mixed == canonical_order(["b", 2, ("a", 1)])
+    assert minimal_sets([{1, 2}, {1, 2, 3}, {2}, {4}, {4}]) == [frozenset({2}), frozenset({4})]
+
+
+def test_string_elements_work():
+    mis = [frozenset({"q1", "q2"}), frozenset({"obj"})]
+    elems = ["q0", "q1", "q2", "q3", "obj"]
+    for alg in (DeletionFilter, QuickXplain):
+        assert alg(SyntheticOracle(mis)).compute(elems) in set(mis)
+    res = enumerate_mis(SyntheticOracle(mis), elems, max_mis=None)
+    assert as_sorted(res.mis) == as_sorted(mis) and res.complete
+
+
+def test_bench_synthetic_smoke():
+    r = bench_synthetic(settings=((16, 2), (64, 3)), n_systems=4)
+    row = r["single_mis"]["n=64,k=3"]
+    assert row["DeletionFilter"]["calls_nocache"] == 65
+    assert row["QuickXplain"]["calls_nocache"] <= row["qx_bound"] + 1
+    assert r["enumeration_n=32_mis=3"]["QuickXplain"]["complete_rate"] == 1.0
