@@ -128,7 +128,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from collections import defaultdict
+from collections import defaultdict, deque
 from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from typing import (
@@ -322,6 +322,7 @@ class _SetStore:
     def __init__(self) -> None:
         self._rows = np.zeros((16, 1), dtype=np.uint64)
         self._sizes = np.zeros(16, dtype=np.int64)
+        self._has_payload = np.zeros(16, dtype=bool)
         self._payload: list[Any] = []
         self._n = 0
 
@@ -353,6 +354,9 @@ class _SetStore:
     def sizes(self) -> np.ndarray:
         return self._sizes[: self._n]
 
+    def has_payload(self) -> np.ndarray:
+        return self._has_payload[: self._n]
+
     def payload(self, i: int) -> Any:
         return self._payload[i]
 
@@ -366,6 +370,7 @@ class _SetStore:
         k = int(keep.sum())
         self._rows[:k] = self._rows[: self._n][keep]
         self._sizes[:k] = self._sizes[: self._n][keep]
+        self._has_payload[:k] = self._has_payload[: self._n][keep]
         self._payload = [p for p, kp in zip(self._payload, keep) if kp]
         self._n = k
 
@@ -374,8 +379,10 @@ class _SetStore:
         if self._n == len(self._rows):
             self._rows = np.concatenate([self._rows, np.zeros_like(self._rows)])
             self._sizes = np.concatenate([self._sizes, np.zeros_like(self._sizes)])
+            self._has_payload = np.concatenate([self._has_payload, np.zeros_like(self._has_payload)])
         self._rows[self._n] = q
         self._sizes[self._n] = size
+        self._has_payload[self._n] = payload is not None
         self._payload.append(payload)
         self._n += 1
 
@@ -540,8 +547,11 @@ class CachedOracle:
 
     def _try_witnesses(self, s: frozenset, q: np.ndarray) -> tuple[Any] | None:
         store = self._feasible
-        ov = store.overlap(q)
-        order = np.argsort(-ov, kind="stable")
+        has_w = store.has_payload()
+        if not has_w.any():
+            return None
+        ov = np.where(has_w, store.overlap(q), -1)
+        order = np.argsort(-ov, kind="stable")[: int(has_w.sum())]
         if self.max_witness_checks is not None:
             order = order[: self.max_witness_checks]
         assert self._witness_fn is not None
@@ -555,7 +565,7 @@ class CachedOracle:
         store = self._feasible
         if q is None or not len(store):
             return None
-        has_w = np.array([store.payload(i) is not None for i in range(len(store))])
+        has_w = store.has_payload()
         if not has_w.any():
             return None
         sizes = store.sizes()
@@ -1032,8 +1042,8 @@ class ModelGuided(MISAlgorithm):
         self.rounds = 0
         self.delta_final = self.delta
 
-    def _schedule(self, x: frozenset) -> Iterator[list[frozenset]]:
-        """Component lists of the successive candidate sets, ending with X's own."""
+    def _schedule(self, x: frozenset) -> Iterator[tuple[bool, list[frozenset]]]:
+        """(final, components) of the successive candidate sets; the last is X's own."""
         sc = {e: float(self.scores.get(e, self.default_score)) for e in x}
         rank = {e: i for i, e in enumerate(self._order(x))}
 
@@ -1052,11 +1062,11 @@ class ModelGuided(MISAlgorithm):
             self.rounds += 1
             self.delta_final = delta
             if c and c != prev:
-                yield comps(c)
+                yield False, comps(c)
             prev = c
             delta *= self.delta_r
         self.delta_final = delta
-        yield comps(x)
+        yield True, comps(x)
 
     def compute(self, elements: Iterable) -> frozenset | None:
         with self._measure():
@@ -1068,7 +1078,7 @@ class ModelGuided(MISAlgorithm):
         return m
 
     def _run(self, x: frozenset, check_full: bool) -> frozenset | None:
-        for groups in self._schedule(x):
+        for _, groups in self._schedule(x):
             for g in groups:
                 if not self.oracle.feasible(g):
                     return self.reducer.shrink(g)
@@ -1092,8 +1102,10 @@ class ModelGuided(MISAlgorithm):
         self.complete, self.stopped_by = False, None
         try:
             with self.oracle.budget(budget_calls, budget_time_s):
-                for groups in self._schedule(x):
-                    for g in groups + ([x] if groups and groups[-1] is not x and len(groups) > 1 else []):
+                for final, groups in self._schedule(x):
+                    if final and groups != [x]:
+                        groups = groups + [x]  # as in compute: X itself after its components
+                    for g in groups:
                         if any(m <= g for m in found):
                             continue
                         if not self.oracle.feasible(g):
@@ -1190,9 +1202,9 @@ class _Marco:
             return
         try:
             with self.oracle.budget(budget_calls, budget_time_s):
-                pending = sorted(self.trans, key=lambda t: (t.bit_count(), t))
+                pending = deque(sorted(self.trans, key=lambda t: (t.bit_count(), t)))
                 while pending:
-                    t = pending.pop(0)
+                    t = pending.popleft()
                     if t in self.tested:
                         continue
                     seed = self._set(self.full & ~t)
@@ -1207,8 +1219,8 @@ class _Marco:
                         self.stopped_by = "max_mis"
                         return
                     self.trans = _add_edge(self.trans, self._mask(m))
-                    pending = sorted(
-                        (t for t in self.trans if t not in self.tested), key=lambda t: (t.bit_count(), t)
+                    pending = deque(
+                        sorted((t for t in self.trans if t not in self.tested), key=lambda t: (t.bit_count(), t))
                     )
                 self.complete = True
         except BudgetExceeded as e:

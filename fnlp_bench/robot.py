@@ -418,6 +418,13 @@ PANDA_SPHERES: SphereModel = load_sphere_model()
 
 _SPHERE_SLOT = PANDA_SPHERES.link_index + 1  # slot in the (B, 13, 4, 4) extended frame stack
 _SPHERE_H = np.concatenate([PANDA_SPHERES.local_center, np.ones((PANDA_SPHERES.num_spheres, 1))], axis=1)
+_SPHERE_GROUPS = [  # (slot, start, stop, H_group^T (4, n)) for runs of spheres on the same link
+    (int(_SPHERE_SLOT[i0]), i0, i1, np.ascontiguousarray(_SPHERE_H[i0:i1].T))
+    for i0, i1 in zip(
+        [0, *np.flatnonzero(np.diff(_SPHERE_SLOT)) + 1],
+        [*np.flatnonzero(np.diff(_SPHERE_SLOT)) + 1, PANDA_SPHERES.num_spheres],
+    )
+]
 _SPHERE_MASK = np.repeat(PANDA_SPHERES.joint_mask().astype(float)[:, None, :], 3, axis=1)  # (S, 3, 7)
 
 
@@ -433,7 +440,13 @@ def sphere_centers(
     f = _frames_ext(q, base)
     b = f.shape[0]
     s = PANDA_SPHERES.num_spheres
-    centers = np.einsum("bsik,sk->bsi", f[:, _SPHERE_SLOT, :3, :], _SPHERE_H)
+    if b < 32:
+        centers = np.einsum("bsik,sk->bsi", f[:, _SPHERE_SLOT, :3, :], _SPHERE_H)
+    else:  # one 2-D GEMM per link is faster for large batches
+        centers = np.empty((b, s, 3))
+        for slot, i0, i1, h_t in _SPHERE_GROUPS:
+            rows = f[:, slot, :3, :].reshape(b * 3, 4) @ h_t  # (B*3, n)
+            centers[:, i0:i1] = rows.reshape(b, 3, i1 - i0).transpose(0, 2, 1)
     if not with_jacobian:
         return centers, None
     k, w = _jacobian_operators(f)

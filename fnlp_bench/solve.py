@@ -49,6 +49,11 @@ SLSQP_ACC = 1e-10
 #: 200k uniform random configurations: 0.983 m, plus 5 cm).  Robot rows against constant boxes
 #: farther away than this can never be active and are dropped from the solver's problem.
 SPHERE_ENVELOPE = 1.03
+#: m; the wrist point (origin of PyBullet link 6, on the joint-7 axis) sits 0.212 m from the grasp
+#: point along the grasp z axis; its distance to the shoulder is at most
+#: sqrt(0.316^2 + 0.0825^2) + sqrt(0.0825^2 + 0.384^2) + 0.088 (sampled maximum: 0.8073 m).
+WRIST_OFFSET = 0.212
+WRIST_REACH = float(np.hypot(0.316, 0.0825) + np.hypot(0.0825, 0.384) + 0.088)
 
 
 def limit_blas_threads() -> None:
@@ -420,7 +425,24 @@ class ReducedProblem:
 
     # -- sound necessary conditions -----------------------------------------------------------
     def reach_certificate(self) -> str | None:
-        """A reach bound violated by a Kin constraint ⇒ infeasible for certain (else None)."""
+        """A violated reach bound ⇒ infeasible for certain (else None).
+
+        For a ``Kin`` constraint with a gripper on one side and a constant support (table, or an
+        object whose pose is constant in this subgraph) on the other, the grasp point ``p_G`` lies
+        within ``rho`` (the largest grasp offset allowed by the bounds of the in-gripper relative
+        pose) of the box of possible object centres.  Two sound bounds are used:
+
+        * always: ``|p_G - shoulder| <= MAX_REACH`` (sum of link segment lengths);
+        * when the subgraph also holds the gripper's ``PoseDiff`` at that keyframe (so the grasp
+          axis is vertical): the wrist point ``W = p_G + 0.212 e_z`` (origin of PyBullet link 6)
+          satisfies ``|W - shoulder| <= WRIST_REACH``.
+
+        For a handover (grippers on both sides), the two shoulders can be at most
+        ``2 MAX_REACH + rho_1 + rho_2`` apart.
+        """
+        upright = {c.variables[2] for c in self.rows if c.type == "PoseDiff" and c.subtype == "gripper"}
+        upright |= {c.variables[2] for c in self._const_rows if c.type == "PoseDiff" and c.subtype == "gripper"}
+        const_vals = None
         for c in self.rows:
             if c.type != "Kin":
                 continue
@@ -435,17 +457,32 @@ class ReducedProblem:
                 if gap > 0:
                     return f"handover out of reach by {gap:.3f} m: {c.name}"
                 continue
-            if len(grippers) != 1 or others[0][0].kind != "table":
+            if len(grippers) != 1:
                 continue
-            (fg, ag), (ft, at) = grippers[0], others[0]
-            lo, hi = self._rel_box(at)
+            (fg, ag), (fo, ao) = grippers[0], others[0]
+            if fo.kind == "table":
+                support = np.asarray(fo.pose)
+            else:
+                pname = c.variables[fo.arg]
+                if not self._is_constant(pname):
+                    continue
+                if const_vals is None:
+                    const_vals = self.values(np.zeros(self.n_free), with_jac=False)[0]
+                support = const_vals[pname]
+            lo, hi = self._rel_box(ao)
             if lo is None:
                 continue
+            rho = self._rel_radius(ag)
             sh = rb.shoulder_point(self.nlp.bases[fg.entity])
-            d = _point_box_distance(sh, np.asarray(ft.pose), lo[:3], hi[:3])
-            gap = d - rb.MAX_REACH - self._rel_radius(ag)
+            obj = c.variables[0].split("[")[1].split(",")[0]
+            gap = _point_box_distance(sh, support, lo[:3], hi[:3]) - rb.MAX_REACH - rho
+            qname = c.variables[fg.arg]
+            if qname in upright:
+                gap_w = _point_box_distance(sh - WRIST_OFFSET * np.array([0.0, 0.0, 1.0]), support, lo[:3], hi[:3]) \
+                    - WRIST_REACH - rho
+                gap = max(gap, gap_w)
             if gap > 0:
-                return f"{fg.entity} cannot reach {c.variables[0].split('[')[1].split(',')[0]}: beyond reach by {gap:.3f} m: {c.name}"
+                return f"{fg.entity} cannot reach {obj}: beyond reach by {gap:.3f} m: {c.name}"
         return None
 
     def _rel_box(self, name: str):

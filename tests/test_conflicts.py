@@ -522,3 +522,19 @@ def test_bench_synthetic_smoke():
     assert row["DeletionFilter"]["calls_nocache"] == 65
     assert row["QuickXplain"]["calls_nocache"] <= row["qx_bound"] + 1
     assert r["enumeration_n=32_mis=3"]["QuickXplain"]["complete_rate"] == 1.0
+
+
+def test_model_guided_enumerate_follows_schedule():
+    # Round 1 (delta 0.5): {1}, {20} -- both feasible.  Round 2 (0.6): {1, 2} infeasible.
+    # The full set must not be reduced before the schedule reaches it.
+    mis = [frozenset({1, 2}), frozenset({20, 21})]
+    n = 30
+    scores = {i: 0.95 for i in range(n)} | {1: 0.1, 20: 0.1, 2: 0.55, 21: 0.9}
+    graph = graph_components([(i, i + 1) for i in range(n - 1)])
+    raw = SyntheticOracle(mis)
+    mg = ModelGuided(CachedOracle(raw, cache=False, witness_check=False), scores, components=graph)
+    assert list(mg.enumerate(range(n), max_conflicts=1)) == [frozenset({1, 2})]
+    # {1}, {20}; round 2 by mean score: {20} (again: no cache), {1,2}; deletion filter: 2
+    assert raw.calls == 2 + 2 + 2
+    mg2 = ModelGuided(SyntheticOracle(mis), scores, components=graph)
+    assert mg2.compute(range(n)) == frozenset({1, 2})

@@ -115,6 +115,12 @@ def test_single_and_batched_base() -> None:
     c2, j2 = R.sphere_centers(qs, bases, with_jacobian=False)
     assert j2 is None
     np.testing.assert_allclose(c, c2)
+    # small-batch (einsum) and large-batch (GEMM) code paths agree
+    qs40 = _random_q(rng, 40)
+    c40, j40 = R.sphere_centers(qs40, bases[0])
+    c4, j4 = R.sphere_centers(qs40[:4], bases[0])
+    np.testing.assert_allclose(c40[:4], c4, atol=1e-14)
+    np.testing.assert_allclose(j40[:4], j4, atol=1e-14)
     with pytest.raises(ValueError):
         R.link_frames(np.zeros(6), bases[0])
 
