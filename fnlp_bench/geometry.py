@@ -203,3 +203,91 @@ def box_box_gap(p1: np.ndarray, h1: np.ndarray, p2: np.ndarray, h2: np.ndarray
         g1[2] = -s
         g2[2] = s
     return float(best), g1, g2
+
+
+def sphere_box_min(centers: np.ndarray, radius: np.ndarray, valid: np.ndarray, box: np.ndarray,
+                   half: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Row-wise ``min_s (dist(center_s, box) - radius_s)`` over valid spheres (exact, vectorised).
+
+    ``centers`` (N,S,3) world, ``radius`` (S,), ``valid`` (N,S) bool, ``box`` (N,4) upright box
+    poses ``(x, y, z, yaw)``, ``half`` (N,3) half extents.  Returns ``(d (N,), argmin sphere
+    (N,), dd/dcenter of that sphere (N,3), dd/dbox (N,4))``.
+    """
+    c, s = np.cos(box[:, 3]), np.sin(box[:, 3])
+    rel = centers - box[:, None, :3]
+    lx = c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1]
+    ly = -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
+    lz = rel[..., 2]
+    local = np.stack([lx, ly, lz], axis=-1)  # (N,S,3)
+    q = np.abs(local) - half[:, None, :]
+    outside = np.maximum(q, 0.0)
+    dout = np.sqrt(np.sum(outside**2, axis=-1))
+    inside = np.minimum(np.max(q, axis=-1), 0.0)
+    d = dout + inside - radius[None, :]
+    d = np.where(valid, d, np.inf)
+    i = np.argmin(d, axis=1)
+    rows = np.arange(len(i))
+    dmin = d[rows, i]
+    loc = local[rows, i]
+    qq = q[rows, i]
+    out = outside[rows, i]
+    do = dout[rows, i]
+    sgn = np.where(loc >= 0, 1.0, -1.0)
+    g_local = np.zeros_like(loc)
+    is_out = do > 1e-12
+    g_local[is_out] = out[is_out] / do[is_out, None] * sgn[is_out]
+    if np.any(~is_out):
+        idx = np.nonzero(~is_out)[0]
+        k = np.argmax(qq[idx], axis=1)
+        g_local[idx, k] = sgn[idx, k]
+    gx = c * g_local[:, 0] - s * g_local[:, 1]
+    gy = s * g_local[:, 0] + c * g_local[:, 1]
+    g_world = np.stack([gx, gy, g_local[:, 2]], axis=1)
+    dbox = np.empty((len(i), 4))
+    dbox[:, :3] = -g_world
+    dbox[:, 3] = g_local[:, 0] * loc[:, 1] - g_local[:, 1] * loc[:, 0]
+    return dmin, i, g_world, dbox
+
+
+def box_box_gap_batch(p1: np.ndarray, h1: np.ndarray, p2: np.ndarray, h2: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Vectorised :func:`box_box_gap` over rows: ``p_i`` (N,4), ``h_i`` (N,3)."""
+    N = p1.shape[0]
+    d = p2[:, :2] - p1[:, :2]
+    gaps = np.empty((N, 5))
+    G1 = np.zeros((N, 5, 4))
+    G2 = np.zeros((N, 5, 4))
+    k = 0
+    for owner in (0, 1):
+        base = p1[:, 3] if owner == 0 else p2[:, 3]
+        for j in range(2):
+            alpha = base + 0.5 * np.pi * j
+            ca, sa = np.cos(alpha), np.sin(alpha)
+            proj = ca * d[:, 0] + sa * d[:, 1]
+            sproj = np.where(proj >= 0, 1.0, -1.0)
+            gap = np.abs(proj)
+            dgap_dalpha = sproj * (-sa * d[:, 0] + ca * d[:, 1])
+            dpsi = []
+            for pi, hi in ((p1, h1), (p2, h2)):
+                beta = alpha - pi[:, 3]
+                cb, sb = np.cos(beta), np.sin(beta)
+                gap = gap - (hi[:, 0] * np.abs(cb) + hi[:, 1] * np.abs(sb))
+                fp = -hi[:, 0] * np.sign(cb) * sb + hi[:, 1] * np.sign(sb) * cb
+                dgap_dalpha = dgap_dalpha - fp
+                dpsi.append(fp)
+            gaps[:, k] = gap
+            G2[:, k, 0] = sproj * ca
+            G2[:, k, 1] = sproj * sa
+            G1[:, k, 0] = -sproj * ca
+            G1[:, k, 1] = -sproj * sa
+            G1[:, k, 3] = dpsi[0] + (dgap_dalpha if owner == 0 else 0.0)
+            G2[:, k, 3] = dpsi[1] + (dgap_dalpha if owner == 1 else 0.0)
+            k += 1
+    dz = p2[:, 2] - p1[:, 2]
+    sz = np.where(dz >= 0, 1.0, -1.0)
+    gaps[:, 4] = np.abs(dz) - h1[:, 2] - h2[:, 2]
+    G1[:, 4, 2] = -sz
+    G2[:, 4, 2] = sz
+    best = np.argmax(gaps, axis=1)
+    rows = np.arange(N)
+    return gaps[rows, best], G1[rows, best], G2[rows, best]

@@ -424,8 +424,8 @@ class FactoredNLP:
                 args.append(values[n])
         return args
 
-    def violations(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None
-                   ) -> list[tuple[Constraint, float]]:
+    def violations(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None,
+                   exclude_types: Iterable[str] = ()) -> list[tuple[Constraint, float]]:
         """Max violation of each constraint of ``G[subset]`` (or the whole graph) at ``values``.
 
         Equalities count ``|h|``, inequalities ``max(h, 0)``; joint limits are checked too (as a
@@ -433,6 +433,8 @@ class FactoredNLP:
         """
         names = self.variable_names if subset is None else list(subset)
         cons = self.constraints if subset is None else self.induced_constraints(names)
+        ex = set(exclude_types)
+        cons = [c for c in cons if c.type not in ex]
         kc: dict = {}
         out = []
         for c in cons:
@@ -451,8 +453,9 @@ class FactoredNLP:
                 out.append((Constraint("Bounds", (n,), 0, 2 * len(lo)), viol))
         return out
 
-    def max_violation(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None) -> float:
-        v = self.violations(values, subset)
+    def max_violation(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None,
+                      exclude_types: Iterable[str] = ()) -> float:
+        v = self.violations(values, subset, exclude_types)
         return max((x for _, x in v), default=0.0)
 
     # -- summary ------------------------------------------------------------------------------

@@ -14,8 +14,12 @@ A sequence of length ``L`` is a random composition of ``L`` into parts of 2 and 
 * ``obstacle``: an obstacle is moved away first (to the table or a pad), then a tower or a
   rearrangement follows.
 
-Robots are chosen uniformly per move (the symbolic level knows no geometry: reachability is for
-the NLP to decide).  Every generated sequence is validated with :func:`fnlp_bench.actions.simulate`.
+Robot choice (calibrates the feasible/infeasible mix, see the dataset card): with probability
+``NEAR_ROBOT_P`` the robot whose base is nearest to the object's nominal location picks it (and,
+in a handover move, the robot nearest to the target support receives it), otherwise a uniformly
+random robot acts.  Nominal locations are tracked symbolically: start position, pad / support
+object position after a place, the midpoint of the two robots after a handover.  Reachability
+itself is decided by the NLP.  Every generated sequence is validated with :func:`fnlp_bench.actions.simulate`.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from .errors import UserError
 from .scene import Scene
 
 GOAL_TYPES = ("tower", "rearrange", "obstacle")
+NEAR_ROBOT_P = 0.75
 
 
 def _compositions(L: int, rng: np.random.Generator) -> list[int]:
@@ -64,6 +69,21 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
     tables = [t.name for t in scene.tables]
     pads = tables[1:] or tables
     state = initial_state(scene)
+    loc = {o.name: np.array(scene.object_start_world(o.name)[:2]) for o in scene.objects}
+    base_xy = {r.name: np.array([r.x, r.y]) for r in scene.robots}
+
+    def loc_of(s: str) -> np.ndarray:
+        if s in loc:
+            return loc[s]
+        t = scene.table(s)
+        return np.array([t.x, t.y]) if s != tables[0] else None
+
+    def choose(xy, exclude: str | None = None) -> str:
+        cands = [r for r in robots if r != exclude]
+        if xy is not None and rng.random() < NEAR_ROBOT_P:
+            return min(cands, key=lambda r: float(np.linalg.norm(base_xy[r] - xy)))
+        return cands[rng.integers(len(cands))]
+
     actions: list[Action] = []
     tower_top: str | None = None
     order = list(rng.permutation(blocks)) if blocks else []
@@ -86,14 +106,17 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
             else:
                 cands = [t for t in tables] + [b for b in blocks if b != o and _clear(state, b)]
                 s = cands[rng.integers(len(cands))]
-        r = robots[rng.integers(len(robots))]
+        r = choose(loc[o])
         move = [Action("pick", r, o)]
         if n == 3:
-            w = [x for x in robots if x != r][rng.integers(len(robots) - 1)]
+            w = choose(loc_of(s), exclude=r)
             move.append(Action("handover", r, o, w))
             move.append(Action("place", w, o, s))
+            loc[o] = 0.5 * (base_xy[r] + base_xy[w])
         else:
             move.append(Action("place", r, o, s))
+        if loc_of(s) is not None:
+            loc[o] = loc_of(s).copy()
         for a in move:
             state = apply(state, a, scene)
         actions.extend(move)

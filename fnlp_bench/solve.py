@@ -67,6 +67,7 @@ def limit_blas_threads() -> None:
 
 
 _BLAS_LIMITED = False
+_SPHERE_R = rb.PANDA_SPHERES.radius
 
 
 @dataclass
@@ -125,11 +126,12 @@ class _VarMap:
 class ReducedProblem:
     """The solver-side problem of ``G[subset]`` (see the module docstring)."""
 
-    def __init__(self, nlp: FactoredNLP, subset: Iterable[str]):
+    def __init__(self, nlp: FactoredNLP, subset: Iterable[str], exclude_types: Iterable[str] = ()):
         self.nlp = nlp
         self.subset = sorted(set(subset), key=lambda n: nlp._index[n])
         S = set(self.subset)
-        self.constraints = nlp.induced_constraints(S)
+        ex = set(exclude_types)
+        self.constraints = [c for c in nlp.induced_constraints(S) if c.type not in ex]
         self.maps: dict[str, _VarMap] = {}
         lower: list[float] = []
         upper: list[float] = []
@@ -253,6 +255,35 @@ class ReducedProblem:
             self.n_in += ni
         self._cache_key: bytes | None = None
         self._cache_val = None
+        self._dconst: dict[str, np.ndarray] = {}
+        self._build_groups()
+
+    def _build_groups(self) -> None:
+        """Split rows into vectorised collision groups and the rest (evaluated one by one)."""
+        self._loop_rows: list[Constraint] = []
+        sb, bb = [], []
+        for c in self.rows:
+            if c.type == "Collision" and c.subtype in ("robot-object", "robot-table"):
+                sb.append(c)
+            elif c.type == "Collision" and c.subtype in ("object-object", "object-table"):
+                bb.append(c)
+            else:
+                self._loop_rows.append(c)
+        self._sb = sb
+        self._bb = bb
+        self._sb_q = sorted({c.variables[0] for c in sb})
+        self._sb_qi = np.array([self._sb_q.index(c.variables[0]) for c in sb], dtype=int)
+        self._sb_box_var = [c.variables[1] if c.subtype == "robot-object" else None for c in sb]
+        self._sb_box_const = np.array([np.zeros(4) if c.subtype == "robot-object" else np.asarray(c.params["box"])
+                                       for c in sb]).reshape(len(sb), 4)
+        self._sb_half = np.array([np.asarray(c.params["half"]) for c in sb]).reshape(len(sb), 3)
+        self._sb_mask = np.array([c.params["mask"] for c in sb]).reshape(len(sb), -1)
+        self._bb_v1 = [c.variables[0] for c in bb]
+        self._bb_v2 = [c.variables[1] if c.subtype == "object-object" else None for c in bb]
+        self._bb_const2 = np.array([np.zeros(4) if c.subtype == "object-object" else np.asarray(c.params["box"])
+                                    for c in bb]).reshape(len(bb), 4)
+        self._bb_h1 = np.array([np.asarray(c.params["half1"]) for c in bb]).reshape(len(bb), 3)
+        self._bb_h2 = np.array([np.asarray(c.params["half2"]) for c in bb]).reshape(len(bb), 3)
 
     def _prune_far_rows(self, const_vars: set[str]) -> None:
         """Drop robot rows against constant boxes beyond the robot's sphere envelope (never active)."""
@@ -307,8 +338,11 @@ class ReducedProblem:
                 val[free] = x[m.idx[free]]
                 vals[name] = val
                 if with_jac:
-                    D = np.zeros((len(val), n))
-                    D[np.nonzero(free)[0], m.idx[free]] = 1.0
+                    D = self._dconst.get(name)
+                    if D is None:
+                        D = np.zeros((len(val), n))
+                        D[np.nonzero(free)[0], m.idx[free]] = 1.0
+                        self._dconst[name] = D
                     jacs[name] = D
                 if m.kind == "q":
                     kins[name] = robot_kin(val, self.nlp.bases[self.nlp.variable(name).entity])
@@ -368,7 +402,7 @@ class ReducedProblem:
         Jeq = np.zeros((self.n_eq, self.n_free))
         Jin = np.zeros((self.n_in, self.n_free))
         ie = ii = 0
-        for c in self.rows:
+        for c in self._loop_rows:
             h, blocks = c.evaluate(self._args(c, vals, kins))
             if c.type == "PoseDiff":
                 h = h[4:]
@@ -390,6 +424,42 @@ class ReducedProblem:
                 hin[ii:ii + ni] = h[ne:]
                 Jin[ii:ii + ni] = J[ne:]
                 ii += ni
+        m = COLLISION_MARGIN
+        if self._sb:
+            N = len(self._sb)
+            ks = [kins[q] for q in self._sb_q]
+            centers = np.stack([k.centers for k in ks])[self._sb_qi]
+            box = self._sb_box_const.copy()
+            for r, v in enumerate(self._sb_box_var):
+                if v is not None:
+                    box[r] = vals[v]
+            d, si, gc, gb = geo.sphere_box_min(centers, _SPHERE_R, self._sb_mask, box, self._sb_half)
+            Jc = np.stack([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
+            vq = np.einsum("nk,nkj->nj", gc, Jc)
+            Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]  # (N,7,n)
+            J = -np.einsum("nj,njm->nm", vq, Dq)
+            for r, v in enumerate(self._sb_box_var):
+                if v is not None:
+                    J[r] -= gb[r] @ jacs[v]
+            hin[ii:ii + N] = m - d
+            Jin[ii:ii + N] = J
+            ii += N
+        if self._bb:
+            N = len(self._bb)
+            p1 = np.stack([vals[v] for v in self._bb_v1])
+            p2 = self._bb_const2.copy()
+            for r, v in enumerate(self._bb_v2):
+                if v is not None:
+                    p2[r] = vals[v]
+            g, g1, g2 = geo.box_box_gap_batch(p1, self._bb_h1, p2, self._bb_h2)
+            D1 = np.stack([jacs[v] for v in self._bb_v1])
+            J = -np.einsum("nk,nkm->nm", g1, D1)
+            for r, v in enumerate(self._bb_v2):
+                if v is not None:
+                    J[r] -= g2[r] @ jacs[v]
+            hin[ii:ii + N] = m - g
+            Jin[ii:ii + N] = J
+            ii += N
         out = (heq, Jeq, hin, Jin)
         self._cache_key, self._cache_val = key, out
         return out
@@ -535,12 +605,17 @@ def _restart_x0(rp: ReducedProblem, k: int, base_values: dict[str, np.ndarray], 
 
 def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: int = DEFAULT_RESTARTS,
           tol: float = FEASIBILITY_TOL, seed: int = 0, warm_start: dict[str, np.ndarray] | None = None,
-          max_iter: int = MAX_ITER, certify: bool = True) -> SolveResult:
-    """Decide feasibility of ``G[subset]`` (the whole NLP when ``subset`` is None)."""
+          max_iter: int = MAX_ITER, certify: bool = True, exclude_types: Iterable[str] = ()) -> SolveResult:
+    """Decide feasibility of ``G[subset]`` (the whole NLP when ``subset`` is None).
+
+    ``exclude_types`` drops whole constraint types (e.g. ``{"Collision"}``) — a relaxation used by
+    the expert heuristic; the witness is then checked against the remaining constraints only.
+    """
     limit_blas_threads()
     t0 = time.perf_counter()
     names = nlp.variable_names if subset is None else list(subset)
-    rp = ReducedProblem(nlp, names)
+    ex = frozenset(exclude_types)
+    rp = ReducedProblem(nlp, names, ex)
     n_cons = len(rp.constraints)
 
     def result(feasible, witness, viol, iters, nrest, cert=None, status=""):
@@ -570,7 +645,7 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
         best_v = min(best_v, v)
         if v <= tol:
             witness = _witness(rp, x)
-            full_v = nlp.max_violation(witness, names)
+            full_v = nlp.max_violation(witness, names, exclude_types=ex)
             if full_v <= 10 * tol:
                 return result(True, witness, full_v, total_iters, k + 1, None, "solved")
             best_v = min(best_v, full_v)
