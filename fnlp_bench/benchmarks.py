@@ -1,0 +1,87 @@
+"""Benchmarks printed by ``fnlp-bench bench ...`` (JSON).  Timing lives here, never in tests.
+
+``bench_solve``: on ``n`` random Train-size instances (2 robots, 3 blocks, 2 obstacles, 4–7
+actions; instance ``i`` uses ``numpy.random.default_rng(seed + i)``), the full-NLP verdict time,
+split by verdict (feasible / infeasible; infeasible split into certified-by-reach-bound and
+solver-declared), and the time of small subgraphs (the variables of two consecutive keyframes
+around one action).  Trust: every solver-declared infeasible verdict is re-solved with 10x the
+restarts and a fresh seed; the share that turns feasible is reported.  Every feasible witness is
+checked in PyBullet.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _stats(xs: list[float]) -> dict:
+    if not xs:
+        return {"n": 0, "median_ms": None, "p90_ms": None}
+    a = np.asarray(xs) * 1000.0
+    return {"n": len(xs), "median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90))}
+
+
+def train_instance(i: int, robots: int = 2, blocks: int = 3, obstacles: int = 2, length=(4, 7)):
+    from .nlp import build_nlp
+    from .scene import random_scene
+    from .sequences import random_sequence
+
+    rng = np.random.default_rng(i)
+    sc = random_scene(rng, n_robots=robots, n_blocks=blocks, n_obstacles=obstacles)
+    acts = random_sequence(sc, int(rng.integers(length[0], length[1] + 1)), rng)
+    return build_nlp(sc, acts)
+
+
+def bench_solve(n: int = 50, seed: int = 0, trust: bool = True, restarts: int = 3) -> dict:
+    from .check import check_witness
+    from .solve import limit_blas_threads, solve
+
+    limit_blas_threads()
+    feas, inf_cert, inf_solver, small, build = [], [], [], [], []
+    pyb_ok = 0
+    trust_resolved = 0
+    trust_flipped = 0
+    t_start = time.perf_counter()
+    for i in range(seed, seed + n):
+        t0 = time.perf_counter()
+        nlp = train_instance(i)
+        build.append(time.perf_counter() - t0)
+        r = solve(nlp, restarts=restarts, seed=i)
+        if r.feasible:
+            feas.append(r.solve_time_s)
+            pyb_ok += int(check_witness(nlp, r.witness).ok)
+        elif r.certificate:
+            inf_cert.append(r.solve_time_s)
+        else:
+            inf_solver.append(r.solve_time_s)
+            if trust:
+                r2 = solve(nlp, restarts=10 * restarts, seed=10_000 + i)
+                trust_resolved += 1
+                trust_flipped += int(r2.feasible)
+        rng = np.random.default_rng(i)
+        t = int(rng.integers(1, nlp.n_keyframes))
+        sub = [v.name for v in nlp.variables if v.t in (t - 1, t)]
+        rs = solve(nlp, sub, restarts=restarts, seed=i)
+        small.append(rs.solve_time_s)
+    infeasible = inf_cert + inf_solver
+    return {
+        "benchmark": "solve",
+        "instances": n,
+        "seed": seed,
+        "restarts": restarts,
+        "infeasible_share": len(infeasible) / n,
+        "feasible": _stats(feas),
+        "infeasible": _stats(infeasible),
+        "infeasible_certified": _stats(inf_cert),
+        "infeasible_solver": _stats(inf_solver),
+        "certified_share_of_infeasible": (len(inf_cert) / len(infeasible)) if infeasible else None,
+        "small_subgraph_two_keyframes": _stats(small),
+        "build_nlp": _stats(build),
+        "pybullet_check_pass_share": (pyb_ok / len(feas)) if feas else None,
+        "trust": {"resolved_with_10x_restarts": trust_resolved, "turned_feasible": trust_flipped,
+                  "share_turned_feasible_of_solver_infeasible": (trust_flipped / trust_resolved) if trust_resolved else None,
+                  "share_turned_feasible_of_all_infeasible": (trust_flipped / len(infeasible)) if infeasible else None},
+        "wall_time_s": time.perf_counter() - t_start,
+    }

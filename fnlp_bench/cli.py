@@ -1,0 +1,290 @@
+"""The ``fnlp-bench`` command line.
+
+Every command prints JSON on stdout (progress and warnings go to stderr).  User errors (bad
+files, unknown names, invalid sequences) print one line ``error: ...`` on stderr and exit with
+code 2, without a traceback.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import typer
+
+from .errors import UserError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Datasets and benchmarks for learning the feasibility of Factored-NLPs in manipulation planning.")
+bench_app = typer.Typer(add_completion=False, no_args_is_help=True, help="Speed and trust benchmarks (JSON).")
+app.add_typer(bench_app, name="bench")
+
+TRAIN_SIZE = {"robots": 2, "blocks": 3, "obstacles": 2, "length": (4, 7)}
+
+
+def _emit(obj: dict) -> None:
+    typer.echo(json.dumps(_jsonable(obj), indent=2))
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {str(k): _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple, set, frozenset)):
+        return [_jsonable(v) for v in (sorted(o) if isinstance(o, (set, frozenset)) else o)]
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, float) and not np.isfinite(o):
+        return None
+    return o
+
+
+def _instance(scene: Optional[Path], actions: Optional[Path], robots: int, blocks: int, obstacles: int,
+              actions_len: int, seed: int):
+    """(scene, actions) from files, or a seeded random Train-like instance."""
+    from .actions import load_actions
+    from .scene import Scene, random_scene
+    from .sequences import random_sequence
+
+    if (scene is None) != (actions is None):
+        raise UserError("give both --scene and --actions, or neither (then a random instance is drawn from --seed)")
+    if scene is not None:
+        sc = Scene.load(str(scene))
+        acts = load_actions(str(actions), sc)
+        if not acts:
+            raise UserError(f"{actions}: no actions found; write one action per line, e.g. 'pick r0 b0'")
+        return sc, acts
+    rng = np.random.default_rng(seed)
+    sc = random_scene(rng, n_robots=robots, n_blocks=blocks, n_obstacles=obstacles)
+    return sc, random_sequence(sc, actions_len, rng)
+
+
+_SCENE_OPT = typer.Option(None, "--scene", help="Scene JSON file (see docs/formulation.md).")
+_ACTIONS_OPT = typer.Option(None, "--actions", help="Action file, one action per line ('pick r0 b0').")
+_ROBOTS_OPT = typer.Option(2, "--robots", min=1, max=3, help="Robots in a random scene.")
+_BLOCKS_OPT = typer.Option(3, "--blocks", min=0, help="Blocks in a random scene.")
+_OBST_OPT = typer.Option(2, "--obstacles", min=0, help="Obstacles in a random scene.")
+_LEN_OPT = typer.Option(5, "--actions-len", min=2, help="Length of a random action sequence.")
+_SEED_OPT = typer.Option(0, "--seed", help="Seed of the random instance.")
+
+
+@app.command()
+def solve(scene: Optional[Path] = _SCENE_OPT, actions: Optional[Path] = _ACTIONS_OPT, robots: int = _ROBOTS_OPT,
+          blocks: int = _BLOCKS_OPT, obstacles: int = _OBST_OPT, actions_len: int = _LEN_OPT, seed: int = _SEED_OPT,
+          restarts: int = typer.Option(3, min=1, help="SLSQP restarts before declaring infeasible."),
+          check: bool = typer.Option(True, help="Check a feasible witness in PyBullet."),
+          witness_out: Optional[Path] = typer.Option(None, help="Write the witness (JSON) here.")) -> None:
+    """Solve the Factored-NLP of a scene and an action sequence; print a JSON summary."""
+    from .check import check_witness
+    from .nlp import build_nlp
+    from .solve import solve as solve_nlp
+
+    sc, acts = _instance(scene, actions, robots, blocks, obstacles, actions_len, seed)
+    t0 = time.perf_counter()
+    nlp = build_nlp(sc, acts)
+    build_s = time.perf_counter() - t0
+    res = solve_nlp(nlp, restarts=restarts)
+    out = {"actions": [str(a) for a in acts], **res.summary(), "build_time_s": build_s}
+    out["n_variables"] = len(nlp.variables)
+    out["n_constraints"] = len(nlp.constraints)
+    if res.feasible and check:
+        out["pybullet_check"] = check_witness(nlp, res.witness).summary()
+    else:
+        out["pybullet_check"] = None
+    if witness_out is not None and res.witness is not None:
+        _atomic_write(witness_out, json.dumps({k: v.tolist() for k, v in res.witness.items()}, indent=1))
+    _emit(out)
+
+
+@app.command()
+def scene(out: Path = typer.Option(..., "--out", help="Where to write the scene JSON."), robots: int = _ROBOTS_OPT,
+          blocks: int = _BLOCKS_OPT, obstacles: int = _OBST_OPT, seed: int = _SEED_OPT,
+          actions_out: Optional[Path] = typer.Option(None, help="Also write a random action sequence here."),
+          actions_len: int = _LEN_OPT) -> None:
+    """Write a seeded random scene (and optionally a random valid action sequence)."""
+    from .actions import format_actions
+
+    sc, acts = _instance(None, None, robots, blocks, obstacles, actions_len, seed)
+    _atomic_write(out, sc.to_json())
+    if actions_out is not None:
+        _atomic_write(actions_out, format_actions(acts))
+    _emit({"scene": str(out), "actions": str(actions_out) if actions_out else None,
+           "robots": len(sc.robots), "objects": len(sc.objects)})
+
+
+@app.command()
+def render(out: Path = typer.Option(..., "--out", help="PNG file to write."), scene: Optional[Path] = _SCENE_OPT,
+           actions: Optional[Path] = _ACTIONS_OPT, robots: int = _ROBOTS_OPT, blocks: int = _BLOCKS_OPT,
+           obstacles: int = _OBST_OPT, actions_len: int = _LEN_OPT, seed: int = _SEED_OPT,
+           keyframe: Optional[int] = typer.Option(None, help="Solve the NLP and render this keyframe of the witness."),
+           width: int = typer.Option(640, min=16), height: int = typer.Option(480, min=16)) -> None:
+    """Render a scene (robots at home) or a solved keyframe to PNG with PyBullet's TinyRenderer."""
+    from .nlp import build_nlp
+    from .solve import solve as solve_nlp
+    from .world import BulletWorld
+
+    if not str(out).lower().endswith(".png"):
+        raise UserError(f"--out {out}: expected a .png file name")
+    sc, acts = _instance(scene, actions, robots, blocks, obstacles, actions_len, seed)
+    info: dict = {"out": str(out)}
+    with BulletWorld(sc) as world:
+        if keyframe is not None:
+            if not 0 <= keyframe <= len(acts):
+                raise UserError(f"--keyframe {keyframe}: the sequence has keyframes 0..{len(acts)}")
+            nlp = build_nlp(sc, acts)
+            res = solve_nlp(nlp)
+            if not res.feasible:
+                raise UserError("the NLP is infeasible (no witness to render); render without --keyframe, "
+                                "or pick a feasible instance with 'fnlp-bench solve'")
+            for v in nlp.variables:
+                if v.t == keyframe and v.kind == "q":
+                    world.set_robot(v.entity, res.witness[v.name])
+                elif v.t == keyframe and v.kind == "A":
+                    world.set_object(v.entity, res.witness[v.name])
+            info["keyframe"] = keyframe
+            info["action"] = str(acts[keyframe - 1]) if keyframe else "start"
+        tmp = out.with_name(out.name + ".tmp.png")
+        out.parent.mkdir(parents=True, exist_ok=True)
+        world.render(str(tmp), width=width, height=height)
+        os.replace(tmp, out)
+    _emit(info)
+
+
+@app.command()
+def extract(scene: Optional[Path] = _SCENE_OPT, actions: Optional[Path] = _ACTIONS_OPT, robots: int = _ROBOTS_OPT,
+            blocks: int = _BLOCKS_OPT, obstacles: int = _OBST_OPT, actions_len: int = _LEN_OPT,
+            seed: int = _SEED_OPT,
+            method: str = typer.Option("quickxplain", help="deletion | quickxplain | expert | oracle | enumerate"),
+            max_mis: int = typer.Option(10, min=1, help="Most conflicts to enumerate (method enumerate).")) -> None:
+    """Find minimal infeasible subgraphs (conflicts) of an NLP; print them as variable names."""
+    from .nlp import build_nlp
+    from .oracle import extract as extract_conflicts
+
+    methods = ("deletion", "quickxplain", "expert", "oracle", "enumerate")
+    if method not in methods:
+        import difflib
+
+        hint = difflib.get_close_matches(method, methods, n=1)
+        raise UserError(f"unknown method {method!r}" + (f"; did you mean {hint[0]!r}?" if hint else "")
+                        + f" (use one of {', '.join(methods)})")
+    sc, acts = _instance(scene, actions, robots, blocks, obstacles, actions_len, seed)
+    nlp = build_nlp(sc, acts)
+    out = {"actions": [str(a) for a in acts], **extract_conflicts(nlp, method, max_mis=max_mis)}
+    _emit(out)
+
+
+@app.command()
+def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
+         n: int = typer.Option(8, min=1, help="Random Train-size instances to solve."),
+         seed: int = typer.Option(0)) -> None:
+    """End-to-end quick run: random scenes → sequences → NLPs → solve → PyBullet check → conflicts → render."""
+    from .check import check_witness
+    from .nlp import build_nlp
+    from .oracle import extract as extract_conflicts
+    from .solve import solve as solve_nlp
+    from .world import BulletWorld
+
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    rendered = None
+    for i in range(n):
+        rng = np.random.default_rng(seed + i)
+        from .scene import random_scene
+        from .sequences import random_sequence
+
+        sc = random_scene(rng)
+        acts = random_sequence(sc, int(rng.integers(4, 8)), rng)
+        nlp = build_nlp(sc, acts)
+        res = solve_nlp(nlp)
+        row = {"seed": seed + i, "actions": [str(a) for a in acts], "feasible": res.feasible,
+               "solve_time_s": res.solve_time_s, "certificate": res.certificate}
+        if res.feasible:
+            row["pybullet_check"] = check_witness(nlp, res.witness).ok
+            if rendered is None:
+                rendered = out / f"instance{seed + i}_final.png"
+                with BulletWorld(sc) as world:
+                    T = len(acts)
+                    for v in nlp.variables:
+                        if v.t == T and v.kind == "q":
+                            world.set_robot(v.entity, res.witness[v.name])
+                        elif v.t == T and v.kind == "A":
+                            world.set_object(v.entity, res.witness[v.name])
+                    world.render(str(rendered))
+        else:
+            ex = extract_conflicts(nlp, "quickxplain")
+            row["conflict"] = ex["conflicts"][0] if ex["conflicts"] else None
+            row["conflict_certified"] = ex.get("certified", [None])[0] if ex["conflicts"] else None
+        typer.echo(f"[{i + 1}/{n}] {'feasible' if res.feasible else 'infeasible'} {res.solve_time_s * 1000:.0f} ms",
+                   err=True)
+        rows.append(row)
+    summary = {"n": n, "feasible": sum(r["feasible"] for r in rows),
+               "pybullet_ok": sum(1 for r in rows if r.get("pybullet_check")),
+               "render": str(rendered) if rendered else None, "instances": rows}
+    _atomic_write(out / "demo.json", json.dumps(_jsonable(summary), indent=2))
+    _emit({k: v for k, v in summary.items() if k != "instances"} | {"report": str(out / "demo.json")})
+
+
+@bench_app.command("solve")
+def bench_solve(n: int = typer.Option(50, "--n", min=1, help="Random Train-size instances."),
+                seed: int = typer.Option(0), json_out: bool = typer.Option(True, "--json/--no-json"),
+                trust: bool = typer.Option(True, help="Re-solve infeasible verdicts with 10x restarts, fresh seeds.")
+                ) -> None:
+    """Median / p90 verdict times at Train size (full NLPs and small subgraphs), trust of infeasible verdicts."""
+    from .benchmarks import bench_solve as run
+
+    _emit(run(n=n, seed=seed, trust=trust))
+
+
+@bench_app.command("extract")
+def bench_extract(n: int = typer.Option(50, "--n", min=1, help="Random infeasible Train-size instances."),
+                  seed: int = typer.Option(0), max_mis: int = typer.Option(10, min=1),
+                  json_out: bool = typer.Option(True, "--json/--no-json")) -> None:
+    """Conflict-extraction cost: calls and times of deletion / QuickXplain / expert, labelling time."""
+    from .oracle import bench_extract as run
+
+    _emit(run(n=n, seed=seed, max_mis=max_mis))
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text if text.endswith("\n") else text + "\n")
+    os.replace(tmp, path)
+
+
+def main() -> None:
+    """Console entry point: user errors → one line on stderr, exit code 2."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    try:
+        app(standalone_mode=False)
+    except UserError as e:
+        typer.echo(f"error: {e}", err=True)
+        sys.exit(2)
+    except FileNotFoundError as e:
+        typer.echo(f"error: file not found: {e.filename}", err=True)
+        sys.exit(2)
+    except typer.Exit as e:
+        sys.exit(e.exit_code)
+    except typer.Abort:
+        typer.echo("aborted", err=True)
+        sys.exit(1)
+    except Exception as e:  # click usage errors
+        import click
+
+        if isinstance(e, click.ClickException):
+            e.show()
+            sys.exit(2)
+        raise
+
+
+if __name__ == "__main__":
+    main()
