@@ -39,7 +39,7 @@ def ik_top_grasp(base: np.ndarray, p_target: np.ndarray, theta: float, rng: np.r
     """Joint angles placing the grasp frame at ``p_target`` (world, m) pointing down with yaw ``theta``.
 
     Batched damped least squares over ``n_seeds`` starts, joint limits enforced by clipping.
-    Returns ``(q, error)`` with ``error`` = position error (m) + orientation error (rad) of the best
+    Returns ``(q, error)`` with ``error`` = position error (m) + Frobenius distance of the rotations, of the best
     start; ``q`` is returned even when the target is out of reach (it is then the closest found).
     """
     Rt = _target_rotation(theta)
@@ -68,7 +68,9 @@ def ik_top_grasp(base: np.ndarray, p_target: np.ndarray, theta: float, rng: np.r
         # orientation error (world frame): 0.5 * sum_i R_i x Rt_i
         ew = 0.5 * np.cross(R.transpose(0, 2, 1), Rt.T[None]).sum(axis=1)
         e = np.concatenate([ep, ew], axis=1)  # (B,6)
-        err = np.linalg.norm(ep, axis=1) + np.linalg.norm(ew, axis=1)
+        # the cross-product error vanishes at a 180-degree misalignment too: judge convergence by
+        # the Frobenius distance of the rotations instead
+        err = np.linalg.norm(ep, axis=1) + np.linalg.norm(R - Rt[None], axis=(1, 2))
         if np.min(err) < 1e-6:
             break
         J = np.concatenate([Jp, Jw], axis=1)  # (B,6,7)
@@ -79,8 +81,7 @@ def ik_top_grasp(base: np.ndarray, p_target: np.ndarray, theta: float, rng: np.r
         q = np.clip(q + dq, lo, hi)
     p, R, _, _ = rb.grasp_kinematics(q, bases)
     ep = p_target[None] - p
-    ew = 0.5 * np.cross(R.transpose(0, 2, 1), Rt.T[None]).sum(axis=1)
-    err = np.linalg.norm(ep, axis=1) + np.linalg.norm(ew, axis=1)
+    err = np.linalg.norm(ep, axis=1) + np.linalg.norm(R - Rt[None], axis=(1, 2))
     # prefer converged solutions closest to home
     ok = err < 1e-4
     if np.any(ok):
@@ -134,6 +135,20 @@ def compute_seeds(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
         q_cur[robot] = q
         ik_error[vname("q", robot, t)] = err
 
+    def solve_ik_candidates(robot: str, cands: list[tuple[np.ndarray, np.ndarray]], t: int) -> int:
+        """IK for each (object pose, grasp rel) candidate in order; keep the first that converges."""
+        best = None
+        for k, (pose, a) in enumerate(cands):
+            p, theta = gripper_target(pose, a)
+            q, err = ik_top_grasp(nlp.bases[robot], p, theta, rng, q_prev=q_cur[robot])
+            if best is None or err < best[1]:
+                best = (q, err, k)
+            if err < 1e-4:
+                break
+        q_cur[robot] = best[0]
+        ik_error[vname("q", robot, t)] = best[1]
+        return best[2]
+
     def record(t: int) -> None:
         for r in robots:
             seeds[vname("q", r, t)] = q_cur[r].copy()
@@ -146,8 +161,14 @@ def compute_seeds(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
         o = act.obj
         if act.kind == "pick":
             a = grasp_rel(o, act.robot, pose_cur[o])
-            solve_ik(act.robot, pose_cur[o], a, t)
-            rel_cur[o] = a
+            lo, hi = _grasp_box(scene.object(o).size)
+            alts = [a]
+            for ax in (0.0, lo[0], hi[0]):
+                b = a.copy()
+                b[0] = ax
+                alts.append(b)
+            k = solve_ik_candidates(act.robot, [(pose_cur[o], b) for b in alts], t)
+            rel_cur[o] = alts[k]
         elif act.kind == "place":
             obj = scene.object(o)
             S = support_pose(act.target)
@@ -158,10 +179,25 @@ def compute_seeds(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
                 rel = np.zeros(4)
                 rel[3] = geo.wrap(pose_cur[o][3] - S[3])
             rel[:3] = np.clip(rel[:3], lo[:3], hi[:3])
-            new_pose, _, _ = geo.compose(S, rel)
-            solve_ik(act.robot, new_pose, rel_cur[o], t)
-            pose_cur[o] = new_pose
-            rel_cur[o] = rel
+            # candidates: as above; the point of the placement region nearest to the shoulder;
+            # and object yaws that give the gripper a natural yaw for this robot
+            sh_local = geo.inverse_compose(S, np.append(shoulders[act.robot], 0.0))
+            near = rel.copy()
+            near[:2] = np.clip(sh_local[:2], lo[:2], hi[:2])
+            near[:2] = 0.5 * (near[:2] + rel[:2]) if np.linalg.norm(near[:2] - rel[:2]) > 0.02 else near[:2]
+            rels = [rel, near]
+            for base_rel in (rel, near):
+                P, _, _ = geo.compose(S, base_rel)
+                d = P[:2] - shoulders[act.robot][:2]
+                heading = np.arctan2(d[1], d[0])
+                for off in (0.0, np.pi / 2, -np.pi / 2):
+                    r2 = base_rel.copy()
+                    r2[3] = geo.wrap(heading + off + rel_cur[o][3] - S[3])
+                    rels.append(r2)
+            cands = [(geo.compose(S, r_)[0], rel_cur[o]) for r_ in rels]
+            k = solve_ik_candidates(act.robot, cands, t)
+            pose_cur[o] = cands[k][0]
+            rel_cur[o] = rels[k]
         elif act.kind == "handover":
             r, w = act.robot, act.target
             mid = 0.5 * (shoulders[r] + shoulders[w])
