@@ -91,6 +91,8 @@ def check_witness(nlp: FactoredNLP, witness: dict[str, np.ndarray], subset: Iter
                     yaw = np.arctan2(R[1, 0], R[0, 0]) + witness[a][3]
                     err = max(float(np.max(np.abs(pos - witness[A][:3]))), abs(float(geo.wrap(yaw - witness[A][3]))),
                               float(np.max(np.abs(R[:2, 2]))))
+                    if R[2, 2] > -0.5:  # grasp z axis must point down
+                        rep.failures.append(f"keyframe {t}: {robot} grasp axis does not point down for {A}")
                     rep.n_frames += 1
                     rep.max_frame_error = max(rep.max_frame_error, err)
                     if err > FRAME_TOL:

@@ -216,6 +216,18 @@ def _eval_kin(c: Constraint, args):
         blocks[k] += J2 @ Jk
     for k, Jk in Jn.items():
         blocks[k] += J1 @ Jk
+    if old.kind == "gripper":
+        # the releasing gripper (place, giver of a handover) must also hold the object top-down:
+        # 2 equality rows (grasp z axis vertical) + 1 inequality row (pointing down)
+        kin: RobotKin = args[old.arg]
+        hu, Ju = geo.upright_residual(kin.R, kin.Jw)
+        hd, Jd = geo.downward_residual(kin.R, kin.Jw)
+        r = np.concatenate([r[:4], hu, hd])
+        r_eq, r_in = r[:6], r[6:]
+        for i in range(len(blocks)):
+            extra = np.vstack([Ju, Jd]) if i == old.arg else np.zeros((3, dims[i]))
+            blocks[i] = np.vstack([blocks[i], extra])
+        r = np.concatenate([r_eq, r_in])
     return r, blocks
 
 
@@ -597,7 +609,9 @@ def build_nlp(scene: Scene, actions: Sequence[Action], seed: bool = True) -> Fac
                     args = [a_prev, a_t]
                     old = frame_of(parents[t - 1][o], t, args)
                     new = frame_of(parents[t][o], t, args)
-                    cons.append(Constraint("Kin", tuple(args), 4, 0, act.kind, {"old": old, "new": new}))
+                    grip_old = old.kind == "gripper"  # + upright rows of the releasing gripper
+                    cons.append(Constraint("Kin", tuple(args), 6 if grip_old else 4, 1 if grip_old else 0, act.kind,
+                                           {"old": old, "new": new}))
             args = [vname("A", o, t), a_t]
             fr = frame_of(parents[t][o], t, args)
             grip = fr.kind == "gripper"  # + 2 upright rows (eq) and 1 downward row (ineq)

@@ -14,7 +14,7 @@ action sequence symbolically:
 * for every acting robot, the joint angles come from a batched damped-least-squares inverse
   kinematics of the required top-grasp frame (position, vertical grasp axis and yaw), started from
   several seeds (the home pose with joint 1 aimed at the target, and random configurations);
-  idle robots keep their previous configuration.
+  robots that neither act nor hold anything return to the home pose, holding robots keep theirs.
 
 The seeds are only initial values; every variable stays free in the solve.
 """
@@ -157,8 +157,13 @@ def compute_seeds(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
             seeds[vname("a", o, t)] = rel_cur[o].copy()
 
     record(0)
+    holding = {r: None for r in robots}
     for t, act in enumerate(nlp.actions, start=1):
         o = act.obj
+        # robots that neither act nor hold anything go back home (out of the way)
+        for r in robots:
+            if r not in act.robots and holding[r] is None:
+                q_cur[r] = rb.HOME.copy()
         if act.kind == "pick":
             a = grasp_rel(o, act.robot, pose_cur[o])
             lo, hi = _grasp_box(scene.object(o).size)
@@ -214,6 +219,13 @@ def compute_seeds(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
             solve_ik(w, new_pose, a_w, t)
             pose_cur[o] = new_pose
             rel_cur[o] = a_w
+        if act.kind == "pick":
+            holding[act.robot] = o
+        elif act.kind == "place":
+            holding[act.robot] = None
+        elif act.kind == "handover":
+            holding[act.robot] = None
+            holding[act.target] = o
         # objects resting on a moved object: the only movable parent is the acted object, whose
         # children cannot exist (it must be clear to be picked), so nothing else moves.
         record(t)

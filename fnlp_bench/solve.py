@@ -512,6 +512,9 @@ class ReducedProblem:
         """
         upright = {c.variables[2] for c in self.rows if c.type == "PoseDiff" and c.subtype == "gripper"}
         upright |= {c.variables[2] for c in self._const_rows if c.type == "PoseDiff" and c.subtype == "gripper"}
+        for c in self.rows + self._const_rows:
+            if c.type == "Kin" and c.params["old"].kind == "gripper":
+                upright.add(c.variables[c.params["old"].arg])
         const_vals = None
         for c in self.rows:
             if c.type != "Kin":

@@ -1,0 +1,247 @@
+"""Tests for fnlp_bench.oracle: the NLP oracle, conflict extraction on real NLPs, labels."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fnlp_bench.actions import Action
+from fnlp_bench.conflicts import CachedOracle, certify_mis
+from fnlp_bench.errors import UserError
+from fnlp_bench.nlp import build_nlp
+from fnlp_bench.oracle import (
+    METHODS,
+    NLPOracle,
+    bench_extract,
+    extract,
+    label_nlp,
+    make_algorithm,
+    random_train_instance,
+)
+from fnlp_bench.scene import Object, Robot, Scene, Table
+from fnlp_bench.solve import solve
+
+#: Small infeasible Train instances (4-6 actions) whose labelling takes ~1 s.
+INFEASIBLE_SEEDS = (4, 7)
+#: A feasible one (4 actions).
+FEASIBLE_SEED = 2
+
+
+@pytest.fixture(scope="module")
+def instances():
+    return {i: random_train_instance(i) for i in (*INFEASIBLE_SEEDS, FEASIBLE_SEED)}
+
+
+@pytest.fixture(scope="module")
+def labels(instances):
+    return {i: label_nlp(instances[i]) for i in INFEASIBLE_SEEDS}
+
+
+def out_of_reach_nlp():
+    """One robot at the left end of the table, one block at the far right end (≈1.8 m away,
+    the Panda reaches < 0.9 m): ``pick r0 b0; place r0 b0 table``."""
+    table = Table("table", 0.0, 0.0, 0.0, (2.3, 1.24, 0.1), 0.6)
+    robot = Robot("r0", -0.8, -0.3, 0.6, math.pi / 2)
+    block = Object("b0", "block", (0.06, 0.15, 0.09), "table", (0.9, 0.4, 0.0))
+    scene = Scene((table,), (robot,), (block,))
+    acts = [Action("pick", "r0", "b0"), Action("place", "r0", "b0", "table")]
+    return build_nlp(scene, acts)
+
+
+# ----------------------------------------------------------------------------------------------
+# The oracle
+# ----------------------------------------------------------------------------------------------
+
+
+def test_oracle_counts_and_verdicts(instances):
+    nlp = instances[FEASIBLE_SEED]
+    o = NLPOracle(nlp)
+    v = o(nlp.variable_names)
+    assert v.feasible and set(v.witness) == set(nlp.variable_names) and v.solve_time_s > 0
+    assert o.calls == 1 and o.calls_feasible == 1 and o.solver_time_s == pytest.approx(v.solve_time_s)
+    assert NLPOracle.supports_warm_start
+    # warm start from its own witness: solved at once
+    v2 = o(nlp.variable_names, warm_start=v.witness)
+    assert v2.feasible and o.calls == 2
+
+
+def test_subsets_without_robot_and_relaxed_oracle_work(instances):
+    # solve.py raises on subgraphs without robot sphere rows; the oracle works around it
+    nlp = instances[7]
+    o = NLPOracle(nlp)
+    no_q = [n for n in nlp.variable_names if nlp.variable(n).kind != "q"]
+    assert o(no_q).feasible
+    relaxed = o.relaxed({"Collision"})
+    assert relaxed.exclude_types == frozenset({"Collision"})
+    assert relaxed(["q[r1,1]"]).feasible
+
+
+def test_witness_satisfies_agrees_with_solve(instances):
+    rng = np.random.default_rng(0)
+    nlp = instances[FEASIBLE_SEED]
+    o = NLPOracle(nlp)
+    names = nlp.variable_names
+    full = o(names)
+    assert full.feasible
+    for _ in range(6):
+        k = int(rng.integers(3, len(names)))
+        s = [str(x) for x in rng.choice(names, size=k, replace=False)]
+        direct = solve(nlp, s)
+        # a witness of the whole NLP satisfies every induced subgraph; so does solve's own
+        assert direct.feasible and o.witness_satisfies(full.witness, s)
+        assert o.witness_satisfies(direct.witness, s)
+        # a witness lacking a variable never answers
+        missing = next(n for n in names if n not in direct.witness)
+        assert not o.witness_satisfies(direct.witness, s + [missing])
+    # infeasible side: a witness of "all but one variable of a MIS" fails on the MIS
+    nlp = instances[7]
+    o = NLPOracle(nlp)
+    mis = ["a[b0,0]", "a[b0,1]", "q[r1,1]"]
+    assert not solve(nlp, mis).feasible
+    rest = [n for n in nlp.variable_names if n != "q[r1,1]"]
+    w = o(rest)
+    assert w.feasible
+    w2 = o(["q[r1,1]"], warm_start=None).witness
+    merged = {**w.witness, **w2}  # holds every MIS variable, but cannot satisfy the MIS
+    assert not o.witness_satisfies(merged, mis)
+    assert o.witness_satisfies(merged, mis[:2]) and o.witness_satisfies(merged, mis[2:])
+    assert not o.witness_satisfies(None, mis[:1]) and not o.witness_satisfies({}, mis[:1])
+
+
+# ----------------------------------------------------------------------------------------------
+# Algorithms
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", INFEASIBLE_SEEDS)
+@pytest.mark.parametrize("method", ["deletion", "quickxplain", "expert"])
+def test_single_mis_methods_certified(instances, labels, seed, method):
+    nlp = instances[seed]
+    cached = CachedOracle(NLPOracle(nlp))
+    alg = make_algorithm(method, nlp, cached)
+    m = alg.compute(nlp.variable_names)
+    assert m is not None and m
+    assert certify_mis(cached, m, fresh=True)
+    assert certify_mis(cached, m, require_witness=True)
+    # independent re-solve: more restarts, another seed -- still infeasible
+    assert not solve(nlp, sorted(m), restarts=8, seed=12345).feasible
+    # the labels were enumerated completely, so every MIS is among them
+    lab = labels[seed]
+    assert lab.complete and m in lab.mis
+    assert alg.stats.calls >= 1
+
+
+def test_oracle_and_model_methods(instances, labels):
+    nlp = instances[4]
+    true_mis = labels[4].mis[0]
+    cached = CachedOracle(NLPOracle(nlp))
+    alg = make_algorithm("oracle", nlp, cached)
+    assert alg.compute(nlp.variable_names, start=true_mis) == true_mis
+    assert alg.used_start and alg.stats.calls <= len(true_mis) + 1
+    scores = {n: (0.1 if n in true_mis else 0.9) for n in nlp.variable_names}
+    for method in ("model+g1", "model+e", "gnn"):
+        cached = CachedOracle(NLPOracle(nlp))
+        alg = make_algorithm(method, nlp, cached, scores=scores)
+        assert alg.compute(nlp.variable_names) == true_mis
+    # array scores in nlp.variables order work too
+    arr = np.array([scores[n] for n in nlp.variable_names])
+    alg = make_algorithm("model", nlp, CachedOracle(NLPOracle(nlp)), scores=arr)
+    assert alg.compute(nlp.variable_names) == true_mis
+
+
+def test_unknown_method_and_missing_scores(instances):
+    nlp = instances[4]
+    cached = CachedOracle(NLPOracle(nlp))
+    with pytest.raises(UserError, match="did you mean 'quickxplain'"):
+        make_algorithm("quickxplian", nlp, cached)
+    with pytest.raises(UserError, match="scores"):
+        make_algorithm("model+e", nlp, cached)
+    with pytest.raises(UserError, match="did you mean 'enumerate'"):
+        extract(nlp, "enumerat")
+    assert set(METHODS) >= {"deletion", "quickxplain", "expert", "oracle", "model+g1", "model+e"}
+
+
+# ----------------------------------------------------------------------------------------------
+# Labels and extract
+# ----------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", INFEASIBLE_SEEDS)
+def test_labels_consistent(instances, labels, seed):
+    nlp, lab = instances[seed], labels[seed]
+    assert not lab.feasible and lab.mis and lab.complete and not lab.budget_hit
+    assert all(lab.certified) and len(lab.certified) == len(lab.mis)
+    members = set().union(*lab.mis)
+    assert lab.y.shape == (len(nlp.variables),)
+    assert [int(v) for v in lab.y] == [0 if n in members else 1 for n in nlp.variable_names]
+    assert lab.stats.calls == lab.stats.calls_feasible + lab.stats.calls_infeasible > 0
+    assert lab.stats.wall_time_s >= lab.stats.solver_time_s > 0
+    for m in lab.mis:
+        assert certify_mis(CachedOracle(NLPOracle(nlp)), m, fresh=True)
+    d = lab.as_dict()
+    assert d["mis"] == [sorted(m) for m in lab.mis] and len(d["y"]) == len(nlp.variables)
+
+
+def test_feasible_nlp_labels(instances):
+    nlp = instances[FEASIBLE_SEED]
+    lab = label_nlp(nlp)
+    assert lab.feasible and lab.mis == [] and lab.certified == [] and lab.complete
+    assert lab.y.dtype == np.int8 and np.all(lab.y == 1) and len(lab.y) == len(nlp.variables)
+    r = extract(nlp, "quickxplain")
+    assert r["feasible"] and r["conflicts"] == [] and r["certified"] == []
+
+
+def test_budget_stops_enumeration(instances):
+    lab = label_nlp(instances[4], budget_calls=3)
+    assert lab.budget_hit and not lab.complete and lab.stopped_by == "budget_calls"
+
+
+def test_out_of_reach_pick_has_the_derived_mis():
+    """The pick at keyframe 1 is the only conflict.
+
+    ``Kin/pick(a[b0,0], a[b0,1], q[r0,1])`` says: the block's start pose in the table frame
+    (``a[b0,0]``, fixed by its ``Ref``) equals the gripper pose at keyframe 1 (FK of
+    ``q[r0,1]``) composed with the in-hand relative pose ``a[b0,1]`` (bounded by ``Grasp``).
+    The block is ≈1.8 m from the base, beyond any top grasp, so these three variables are
+    infeasible together (solve certifies it by the reach bound).  Each proper subset lacks
+    a variable of that Kin constraint, so only unary constraints (Ref, Grasp, joint
+    limits, robot-table collision) remain, all satisfiable: the set is minimal.  Every
+    other constraint is satisfiable without the pick (the place at keyframe 2 can put the
+    block anywhere near the robot), so this is the *only* MIS.  ``A[b0,1]`` (the block's
+    world pose) is not needed: it is defined by a PoseDiff and adds no restriction.
+    """
+    nlp = out_of_reach_nlp()
+    expected = frozenset({"a[b0,0]", "a[b0,1]", "q[r0,1]"})
+    r = solve(nlp, sorted(expected))
+    assert not r.feasible and r.status == "certified" and "reach" in r.certificate
+    for method in ("deletion", "quickxplain", "expert"):
+        out = extract(nlp, method)
+        assert out["conflicts"] == [sorted(expected, key=nlp.variable_names.index)], method
+        assert out["certified"] == [True]
+    lab = label_nlp(nlp)
+    assert lab.mis == [expected] and lab.complete and lab.certified == [True]
+    assert {n for n, y in zip(nlp.variable_names, lab.y) if y == 0} == expected
+    e = extract(nlp, "enumerate")
+    assert e["complete"] and not e["budget_hit"] and e["conflicts"] == [sorted(expected)]
+    assert set(e["calls"]) >= {"feasible", "infeasible", "cache_hits", "total"}
+    assert e["wall_time_s"] >= e["solver_time_s"] > 0
+
+
+def test_extract_report_json_ready(instances):
+    import json
+
+    r = extract(instances[7], "expert")
+    json.dumps(r)
+    assert r["method"] == "expert" and r["found_by"] and r["certified"] == [True]
+    assert r["calls"]["total"] >= r["calls"]["feasible"] + r["calls"]["infeasible"]
+    r = extract(instances[7], "oracle")
+    assert r["conflicts"] and r["certified"] == [True]
+
+
+@pytest.mark.slow
+def test_bench_extract_small():
+    out = bench_extract(n=3, seed=0, max_mis=3)
+    assert out["n"] == 3 and out["labels"]["certified_share"] is not None
+    assert set(out["methods"]) == {"deletion", "quickxplain", "expert"}
