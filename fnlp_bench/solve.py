@@ -277,7 +277,8 @@ class ReducedProblem:
         self._sb_box_const = np.array([np.zeros(4) if c.subtype == "robot-object" else np.asarray(c.params["box"])
                                        for c in sb]).reshape(len(sb), 4)
         self._sb_half = np.array([np.asarray(c.params["half"]) for c in sb]).reshape(len(sb), 3)
-        self._sb_mask = np.array([c.params["mask"] for c in sb]).reshape(len(sb), -1)
+        self._sb_mask = (np.array([c.params["mask"] for c in sb]) if sb
+                         else np.zeros((0, rb.PANDA_SPHERES.num_spheres), dtype=bool))
         self._bb_v1 = [c.variables[0] for c in bb]
         self._bb_v2 = [c.variables[1] if c.subtype == "object-object" else None for c in bb]
         self._bb_const2 = np.array([np.zeros(4) if c.subtype == "object-object" else np.asarray(c.params["box"])

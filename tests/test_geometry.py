@@ -317,12 +317,13 @@ def _is_generic(p1, h1, p2, h2, margin=1e-4):
     if c[-1] - c[-2] < margin:  # argmax tie
         return False
     d = p2[:2] - p1[:2]
-    for base in (p1[3], p2[3]):
+    for owner, base in enumerate((p1[3], p2[3])):
         for k in range(2):
             a = base + 0.5 * np.pi * k
             if abs(np.cos(a) * d[0] + np.sin(a) * d[1]) < margin:
                 return False
-            for p in (p1, p2):
+            other = p2 if owner == 0 else p1  # beta is 0 or pi/2 (constant) for the owner
+            for p in (other,):
                 b = a - p[3]
                 if min(abs(np.cos(b)), abs(np.sin(b))) < margin:
                     return False
@@ -410,9 +411,9 @@ def test_box_box_gap_is_lower_bound_of_pybullet_distance():
             assert pts, "PyBullet found no closest points within 5 m"
             d_pb = min(p[8] for p in pts)
             g, _, _ = geo.box_box_gap(p1, h1, p2, h2)
-            # PyBullet uses single precision and a small collision margin for boxes
+            # lower bound (tolerance: PyBullet works in single precision)
             assert g <= d_pb + 1e-6, (g, d_pb, p1, h1, p2, h2)
-            if g > 1e-4:
+            if g > 0.0:
                 assert d_pb > 0.0
                 n_pos += 1
             else:

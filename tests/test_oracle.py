@@ -24,7 +24,7 @@ from fnlp_bench.scene import Object, Robot, Scene, Table
 from fnlp_bench.solve import solve
 
 #: Small infeasible Train instances (4-6 actions) whose labelling takes ~1 s.
-INFEASIBLE_SEEDS = (4, 7)
+INFEASIBLE_SEEDS = (7, 25)
 #: A feasible one (4 actions).
 FEASIBLE_SEED = 2
 
@@ -134,8 +134,8 @@ def test_single_mis_methods_certified(instances, labels, seed, method):
 
 
 def test_oracle_and_model_methods(instances, labels):
-    nlp = instances[4]
-    true_mis = labels[4].mis[0]
+    nlp = instances[25]
+    true_mis = labels[25].mis[0]
     cached = CachedOracle(NLPOracle(nlp))
     alg = make_algorithm("oracle", nlp, cached)
     assert alg.compute(nlp.variable_names, start=true_mis) == true_mis
@@ -152,7 +152,7 @@ def test_oracle_and_model_methods(instances, labels):
 
 
 def test_unknown_method_and_missing_scores(instances):
-    nlp = instances[4]
+    nlp = instances[25]
     cached = CachedOracle(NLPOracle(nlp))
     with pytest.raises(UserError, match="did you mean 'quickxplain'"):
         make_algorithm("quickxplian", nlp, cached)
@@ -194,7 +194,7 @@ def test_feasible_nlp_labels(instances):
 
 
 def test_budget_stops_enumeration(instances):
-    lab = label_nlp(instances[4], budget_calls=3)
+    lab = label_nlp(instances[25], budget_calls=3)
     assert lab.budget_hit and not lab.complete and lab.stopped_by == "budget_calls"
 
 
