@@ -72,7 +72,6 @@ CAVEAT
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping, Sequence
 
@@ -95,7 +94,6 @@ from .conflicts import (
 from .errors import UserError
 from .nlp import FactoredNLP
 from .scene import suggest
-from . import solve as _solve_mod
 from .solve import DEFAULT_RESTARTS, FEASIBILITY_TOL, solve
 
 __all__ = [
@@ -126,51 +124,6 @@ _ALIASES: dict[str, str] = {
 }
 
 
-# ----------------------------------------------------------------------------------------------
-# Workaround for a solve.py bug (remove once fixed there)
-# ----------------------------------------------------------------------------------------------
-# ``ReducedProblem._build_groups`` computes ``np.array([...masks...]).reshape(len(sb), -1)``,
-# which raises ``ValueError: cannot reshape array of size 0 into shape (0,newaxis)`` when the
-# subgraph has no robot sphere-box collision row: every subset without a ``q`` variable and
-# every call with ``exclude_types={"Collision"}`` (the expert's relaxed oracle).  The mask is
-# only used when such rows exist, so any empty value is correct.  :class:`NLPOracle` retries
-# exactly that failure once with the patch below active (scoped: solve.py's behaviour for
-# other callers is unchanged); ``NLPOracle.workaround_calls`` counts the retries.
-
-
-def _is_empty_sb_bug(err: Exception) -> bool:
-    return isinstance(err, ValueError) and "cannot reshape array of size 0" in str(err)
-
-
-@contextmanager
-def _empty_sb_patch():
-    rp_cls = _solve_mod.ReducedProblem
-    original = rp_cls._build_groups
-
-    def build_groups(self):
-        try:
-            original(self)
-        except ValueError as e:
-            if not _is_empty_sb_bug(e) or any(
-                c.type == "Collision" and c.subtype in ("robot-object", "robot-table") for c in self.rows
-            ):
-                raise
-            from . import robot as rb
-
-            self._sb_mask = np.zeros((0, rb.PANDA_SPHERES.num_spheres), dtype=bool)
-            bb = self._bb
-            self._bb_v1 = [c.variables[0] for c in bb]
-            self._bb_v2 = [c.variables[1] if c.subtype == "object-object" else None for c in bb]
-            self._bb_const2 = np.array([np.zeros(4) if c.subtype == "object-object" else np.asarray(c.params["box"])
-                                        for c in bb]).reshape(len(bb), 4)
-            self._bb_h1 = np.array([np.asarray(c.params["half1"]) for c in bb]).reshape(len(bb), 3)
-            self._bb_h2 = np.array([np.asarray(c.params["half2"]) for c in bb]).reshape(len(bb), 3)
-
-    rp_cls._build_groups = build_groups
-    try:
-        yield
-    finally:
-        rp_cls._build_groups = original
 
 
 # ----------------------------------------------------------------------------------------------
@@ -203,7 +156,6 @@ class NLPOracle:
         self.calls_feasible = 0
         self.calls_infeasible = 0
         self.solver_time_s = 0.0
-        self.workaround_calls = 0  # calls that needed the solve.py workaround (see above)
         self.last_result = None  # the SolveResult of the latest call
 
     @property
@@ -219,14 +171,7 @@ class NLPOracle:
         names = sorted(set(subset), key=self.nlp._index.__getitem__)
         kw = dict(restarts=self.restarts, seed=self.seed, warm_start=dict(warm_start) if warm_start else None,
                   exclude_types=self.exclude_types)
-        try:
-            res = solve(self.nlp, names, **kw)
-        except ValueError as e:
-            if not _is_empty_sb_bug(e):
-                raise
-            self.workaround_calls += 1
-            with _empty_sb_patch():
-                res = solve(self.nlp, names, **kw)
+        res = solve(self.nlp, names, **kw)
         self.last_result = res
         self.solver_time_s += res.solve_time_s
         if res.feasible:

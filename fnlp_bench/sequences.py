@@ -4,9 +4,12 @@ A sequence is a list of *moves*; a move carries one object to a new support and 
 gripper empty:
 
 * a direct move ``pick r o; place r o s`` (2 actions), or
-* a handover move ``pick r o; handover r w o; place w o s`` (3 actions).
+* a handover move ``pick r o; handover r w o; place w o s`` (3 actions), or
+* a final lone ``pick r o`` (1 action; the sequence ends with the object held).
 
-A sequence of length ``L`` is a random composition of ``L`` into parts of 2 and 3.  The
+A sequence of length ``L`` is a random composition of ``L`` into parts of 2 and 3; an odd
+length uses, with probability ``LONE_PICK_P``, moves of 2 and a final lone pick instead of a
+handover move.  The
 *goal type* decides which objects move where (``rng`` draws it uniformly unless given):
 
 * ``tower``: blocks are stacked, the first on a pad (or the table), each next one on the previous;
@@ -32,6 +35,7 @@ from .scene import Scene
 
 GOAL_TYPES = ("tower", "rearrange", "obstacle")
 NEAR_ROBOT_P = 0.75
+LONE_PICK_P = 0.5
 
 
 def _compositions(L: int, rng: np.random.Generator) -> list[int]:
@@ -58,6 +62,12 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
     if len(scene.robots) < 1:
         raise UserError("scene has no robot; add one to its 'robots' list")
     parts = _compositions(length, rng)
+    # an odd length needs one 3-action move: a handover move, or (with probability
+    # LONE_PICK_P) two-action moves followed by a final lone pick (the object stays held)
+    lone_pick = False
+    if length % 2 == 1 and rng.random() < LONE_PICK_P:
+        parts = [2] * (length // 2) + [1]
+        lone_pick = True
     if any(p == 3 for p in parts) and len(scene.robots) < 2:
         parts = [2] * (length // 2) if length % 2 == 0 else parts
     goal = goal or GOAL_TYPES[rng.integers(len(GOAL_TYPES))]
@@ -108,14 +118,16 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
                 s = cands[rng.integers(len(cands))]
         r = choose(loc[o])
         move = [Action("pick", r, o)]
-        if n == 3:
+        if n == 1:
+            pass
+        elif n == 3:
             w = choose(loc_of(s), exclude=r)
             move.append(Action("handover", r, o, w))
             move.append(Action("place", w, o, s))
             loc[o] = 0.5 * (base_xy[r] + base_xy[w])
         else:
             move.append(Action("place", r, o, s))
-        if loc_of(s) is not None:
+        if n > 1 and loc_of(s) is not None:
             loc[o] = loc_of(s).copy()
         for a in move:
             state = apply(state, a, scene)
