@@ -22,6 +22,15 @@ import numpy as np
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # d Rz / d yaw = S Rz
 
 
+def cross_cols(W: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Column-wise cross products ``W[:, j] x v`` for a 3xN matrix ``W`` (faster than np.cross)."""
+    out = np.empty_like(W)
+    out[0] = W[1] * v[2] - W[2] * v[1]
+    out[1] = W[2] * v[0] - W[0] * v[2]
+    out[2] = W[0] * v[1] - W[1] * v[0]
+    return out
+
+
 def wrap(angle: np.ndarray | float) -> np.ndarray | float:
     """Wrap an angle (radians) to ``(-pi, pi]``."""
     return np.arctan2(np.sin(angle), np.cos(angle))
@@ -88,8 +97,8 @@ def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndar
     pose[3] = theta + rel[3]
     Jq = np.empty((4, 7))
     # d off / d q_j = w_j x off
-    Jq[:3] = Jp + np.cross(Jw.T, off).T
-    dx = np.cross(Jw.T, xg).T  # 3x7: d x_g / d q
+    Jq[:3] = Jp + cross_cols(Jw, off)
+    dx = cross_cols(Jw, xg)  # 3x7: d x_g / d q
     n2 = xg[0] ** 2 + xg[1] ** 2
     Jq[3] = (xg[0] * dx[1] - xg[1] * dx[0]) / max(n2, 1e-12)
     Jr = np.zeros((4, 4))
@@ -105,14 +114,14 @@ def upright_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndar
     :func:`downward_residual`.
     """
     zg = R[:, 2]
-    dz = np.cross(Jw.T, zg).T
+    dz = cross_cols(Jw, zg)
     return zg[:2].copy(), dz[:2].copy()
 
 
 def downward_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inequality ``h <= 0`` with ``h = z_g . e_z + 0.5``: the grasp z axis points downward."""
     zg = R[:, 2]
-    dz = np.cross(Jw.T, zg).T
+    dz = cross_cols(Jw, zg)
     return np.array([zg[2] + 0.5]), dz[2:3].copy()
 
 

@@ -96,6 +96,9 @@ from .nlp import FactoredNLP
 from .scene import suggest
 from .solve import DEFAULT_RESTARTS, FEASIBILITY_TOL, solve
 
+LARGE_MIS = 12  #: variables; larger labelled conflicts are re-solved before they are kept
+RECHECK_FACTOR = 10  #: restart multiplier of that re-solve
+
 __all__ = [
     "NLPOracle",
     "METHODS",
@@ -306,6 +309,7 @@ class Labels:
     stats: Stats
     stopped_by: str | None = None
     enumeration_stats: Stats = field(default_factory=Stats)
+    dropped_false_mis: int = 0  #: large "MIS" dropped because a re-solve found a witness
 
     def as_dict(self) -> dict:
         return {
@@ -316,6 +320,7 @@ class Labels:
             "complete": self.complete,
             "budget_hit": self.budget_hit,
             "stopped_by": self.stopped_by,
+            "dropped_false_mis": self.dropped_false_mis,
             "stats": _stats_dict(self.stats),
         }
 
@@ -354,6 +359,28 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
     res = enumerate_mis(cached, names, max_mis=max_mis, reduce=QuickXplain, budget_calls=budget_calls,
                         budget_time_s=budget_time_s, key=_var_key(nlp))
     mis = sorted(res.mis, key=lambda m: sorted(nlp._index[v] for v in m))
+    # Large conflicts are suspicious: a local solver misses solutions of big subgraphs more often
+    # than of small ones, and a miss on a big feasible set then looks like a big "MIS" whose
+    # one-smaller subsets all solve.  Re-solve every MIS larger than LARGE_MIS variables with
+    # RECHECK_FACTOR x the restarts and a fresh seed; drop it if a witness turns up.
+    complete = res.complete
+    dropped = 0
+    kept = []
+    for m in mis:
+        if len(m) > LARGE_MIS:
+            r = solve(nlp, sorted(m, key=nlp._index.__getitem__), restarts=RECHECK_FACTOR * restarts,
+                      seed=seed + 7919)
+            if r.feasible:
+                dropped += 1
+                if len(m) == n:  # the whole NLP was a solver miss: it is feasible
+                    st = cached.stats - before
+                    st.wall_time_s = time.perf_counter() - t0
+                    return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st, "recheck",
+                                  res.stats, dropped_false_mis=dropped)
+                complete = False
+                continue
+        kept.append(m)
+    mis = kept
     certified = [certify_mis(cached, m, require_witness=True) for m in mis]
     y = np.ones(n, dtype=np.int8)
     for m in mis:
@@ -361,7 +388,10 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
             y[nlp._index[v]] = 0
     st = cached.stats - before
     st.wall_time_s = time.perf_counter() - t0
-    return Labels(False, mis, y, certified, res.complete, res.budget_hit, st, res.stopped_by, res.stats)
+    if not mis:  # every conflict found was a solver miss; the NLP's verdict itself is unproven
+        complete = False
+    return Labels(False, mis, y, certified, complete, res.budget_hit, st, res.stopped_by, res.stats,
+                  dropped_false_mis=dropped)
 
 
 # ----------------------------------------------------------------------------------------------

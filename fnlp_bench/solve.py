@@ -20,9 +20,11 @@ Verdict: feasible iff some restart reaches ``max violation <= tol`` (``FEASIBILI
 *reduced* rows and bounds; the witness is then mapped back to every original variable of the
 subgraph and checked against every original constraint (``nlp.max_violation``).  A restart is
 abandoned early when the violation stalls (not down by 10 % over ``STALL_WINDOW`` iterations).
-Restarts: 0 = the NLP's seeds (or a given warm start), 1 = seeds with joint noise
-(σ = 0.3 rad) and random relative poses within their bounds, ≥ 2 = random joint angles within
-limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
+Restarts: 0 = the NLP's seeds (or a given warm start); 1 = *staged*: the time prefixes
+``t <= T`` of the subgraph are solved in turn, each warm-started from the previous one's witness,
+and the joint problem starts from the result (when the subgraph spans one keyframe: seeds with
+joint noise σ = 0.3 rad and random relative poses within their bounds); ≥ 2 = random joint
+angles within limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
 """
 
 from __future__ import annotations
@@ -609,7 +611,8 @@ def _restart_x0(rp: ReducedProblem, k: int, base_values: dict[str, np.ndarray], 
 
 def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: int = DEFAULT_RESTARTS,
           tol: float = FEASIBILITY_TOL, seed: int = 0, warm_start: dict[str, np.ndarray] | None = None,
-          max_iter: int = MAX_ITER, certify: bool = True, exclude_types: Iterable[str] = ()) -> SolveResult:
+          max_iter: int = MAX_ITER, certify: bool = True, exclude_types: Iterable[str] = (),
+          staged: bool = True) -> SolveResult:
     """Decide feasibility of ``G[subset]`` (the whole NLP when ``subset`` is None).
 
     ``exclude_types`` drops whole constraint types (e.g. ``{"Collision"}``) — a relaxation used by
@@ -642,8 +645,15 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
     rng = np.random.default_rng(seed)
     total_iters = 0
     best_v = np.inf
+    times = sorted({nlp.variable(n).t for n in names})
     for k in range(max(1, restarts)):
-        x0 = _restart_x0(rp, k, base_values, rng)
+        if k == 1 and staged and len(times) > 1:
+            # staged restart: solve growing time prefixes, each warm-started from the last
+            values, iters = _staged_values(nlp, names, times, base_values, tol, ex, seed)
+            total_iters += iters
+            x0 = rp.x_from_values(values)
+        else:
+            x0 = _restart_x0(rp, k, base_values, rng)
         x, v, iters = _slsqp(rp, x0, tol, max_iter)
         total_iters += iters
         best_v = min(best_v, v)
@@ -654,6 +664,26 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
                 return result(True, witness, full_v, total_iters, k + 1, None, "solved")
             best_v = min(best_v, full_v)
     return result(False, None, best_v, total_iters, max(1, restarts), None, "not solved")
+
+
+def _staged_values(nlp: FactoredNLP, names: list[str], times: list[int], base_values: dict, tol: float,
+                   exclude: frozenset, seed: int) -> tuple[dict[str, np.ndarray], int]:
+    """Initial values from solving the time prefixes ``t <= T`` of the subgraph in turn.
+
+    Each prefix is warm-started from the previous prefix's witness (and the seeds for the new
+    keyframe).  Stops at the first prefix that is not solved (its best values are kept).
+    """
+    values = dict(base_values)
+    iters = 0
+    for T in times[:-1]:
+        sub = [n for n in names if nlp.variable(n).t <= T]
+        r = solve(nlp, sub, restarts=2, tol=tol, seed=seed + T, warm_start=values, certify=False,
+                  exclude_types=exclude, staged=False)
+        iters += r.iterations
+        if not r.feasible:
+            break
+        values.update(r.witness)
+    return values, iters
 
 
 def _witness(rp: ReducedProblem, x: np.ndarray) -> dict[str, np.ndarray]:
