@@ -253,6 +253,63 @@ def bench_extract(n: int = typer.Option(50, "--n", min=1, help="Random infeasibl
     _emit(run(n=n, seed=seed, max_mis=max_mis))
 
 
+@app.command()
+def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | quick | paper (or a versioned name)."),
+             split: str = typer.Option("all", help="train | blocks | robots | actions | all"),
+             out: Path = typer.Option(Path("data/quick"), "--out", help="Dataset folder (resumable)."),
+             seed: int = typer.Option(0, help="Root seed of the dataset."),
+             workers: int = typer.Option(max(1, (os.cpu_count() or 1)), min=1, help="Worker processes."),
+             scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, or 'local' for a LocalCluster."),
+             progress: bool = typer.Option(True, help="Progress bar on stderr.")) -> None:
+    """Generate (or resume) a labelled dataset: Parquet shards, HDF5 training caches, manifest."""
+    from .generate import generate as run
+    from .presets import SPLITS, get_preset
+
+    p = get_preset(preset)
+    splits = list(p.splits) if split == "all" else [split]
+    for s in splits:
+        if s not in SPLITS:
+            raise UserError(f"unknown split {s!r}; use one of {', '.join(SPLITS)} or 'all'")
+    bar = None
+    cb = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=None, unit="shard", desc=f"{p.name}", file=sys.stderr)
+
+        def cb(done: int, total: int) -> None:
+            bar.total = total
+            bar.n = done
+            bar.refresh()
+    try:
+        man = run(p.name, splits, out, seed=seed, workers=workers, scheduler=scheduler, progress=cb)
+    finally:
+        if bar is not None:
+            bar.close()
+    _emit({"out": str(out), "preset": p.name, "seed": seed, "counts": man["counts"],
+           "statistics": man["statistics"]})
+
+
+@app.command()
+def info(data: Path = typer.Argument(..., help="Dataset folder.")) -> None:
+    """Dataset statistics: NLPs, infeasible share, sizes, MIS histograms, labelling cost."""
+    from .storage import dataset_statistics, load_manifest
+
+    man = load_manifest(data)
+    _emit({"dataset": str(data), "preset": man["config"]["preset"]["name"], "seed": man["config"]["seed"],
+           "schema_version": man["schema_version"], "counts": man["counts"],
+           "statistics": dataset_statistics(data, splits=sorted(man["counts"]))})
+
+
+@app.command()
+def validate(data: Path = typer.Argument(..., help="Dataset folder."),
+             sample: int = typer.Option(3, min=0, help="NLPs per split whose labels are re-certified.")) -> None:
+    """Check checksums and schema, and re-certify a sample of labels with fresh solves."""
+    from .generate import validate as run
+
+    _emit(run(data, sample=sample))
+
+
 def _atomic_write(path: Path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,348 @@
+"""Dataset generation: scene → sequence → NLP → solve → label → record, sharded and resumable.
+
+Seeding (one path, from ``--seed`` to every instance): NLP ``index`` of split ``split`` uses the
+integer seed ``instance_seed(seed, split, index)`` drawn from
+``numpy.random.SeedSequence(entropy=seed, spawn_key=(split_id, index))``; that seed alone
+determines its scene, its sequence, the NLP, the solver's restarts and so its labels.  Results
+therefore do not depend on the number of workers, on the order in which shards run, or on
+interruptions.
+
+Work unit = shard: NLPs ``[k * shard_size, (k + 1) * shard_size)`` of one split, written by
+:func:`fnlp_bench.storage.write_shard` (temporary names, then ``os.replace``).  After its data
+files, a shard writes ``{shard}.done.json`` (file checksums and labelling times); a shard counts as
+done only when that marker exists and the checksums match, so a crash or ``kill -9`` at any
+moment loses at most the shards in flight, and a rerun recomputes exactly those.  Labelling
+times (not deterministic) live only in the markers and the manifest's statistics, never in the
+data files, which are byte-identical for the same preset and seed.
+
+Execution: local processes (``workers``) by default; ``scheduler`` = a Dask distributed address
+(``tcp://host:8786``) or ``local`` (a :class:`dask.distributed.LocalCluster` of ``workers``
+processes) runs the same shard tasks on Dask.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Callable, Iterable
+
+import numpy as np
+
+from .errors import UserError
+from .presets import SPLITS, Preset, get_preset
+
+
+def instance_seed(seed: int, split: str, index: int) -> int:
+    """The integer seed of NLP ``index`` of ``split`` (see the module docstring)."""
+    ss = np.random.SeedSequence(entropy=int(seed), spawn_key=(SPLITS.index(split), int(index)))
+    return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(2))
+
+
+def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict, dict]:
+    """Generate and label one NLP; returns ``(record, timing)``."""
+    from .nlp import build_nlp
+    from .oracle import label_nlp
+    from .scene import random_scene
+    from .sequences import random_sequence
+
+    spec = preset.split(split)
+    s = instance_seed(seed, split, index)
+    rng = np.random.default_rng(s)
+    scene = random_scene(rng, n_robots=spec.robots, n_blocks=spec.blocks, n_obstacles=spec.obstacles)
+    length = int(rng.integers(spec.length[0], spec.length[1] + 1))
+    actions = random_sequence(scene, length, rng)
+    t0 = time.perf_counter()
+    nlp = build_nlp(scene, actions)
+    build_s = time.perf_counter() - t0
+    lab = label_nlp(nlp, max_mis=preset.max_mis, budget_calls=preset.budget_calls, seed=s % (2**31),
+                    restarts=preset.restarts)
+    idx = nlp._index
+    record = {
+        "nlp_id": f"{split}-{index:06d}",
+        "split": split,
+        "index": int(index),
+        "seed": int(s),
+        "scene_json": scene.to_json(),
+        "actions": [str(a) for a in actions],
+        "n_keyframes": nlp.n_keyframes,
+        "variables": {
+            "name": [v.name for v in nlp.variables],
+            "kind": [v.kind for v in nlp.variables],
+            "cls": [v.cls for v in nlp.variables],
+            "t": [int(v.t) for v in nlp.variables],
+            "entity": [v.entity for v in nlp.variables],
+            "dim": [int(v.dim) for v in nlp.variables],
+        },
+        "features": nlp.features(),
+        "constraints": {
+            "type": [c.type for c in nlp.constraints],
+            "subtype": [c.subtype for c in nlp.constraints],
+            "variables": [[idx[u] for u in c.variables] for c in nlp.constraints],
+        },
+        "feasible": bool(lab.feasible),
+        "y": lab.y.astype(np.int8),
+        "mis": [sorted(idx[v] for v in m) for m in lab.mis],
+        "labelling": {
+            "complete": bool(lab.complete),
+            "budget_hit": bool(lab.budget_hit),
+            "calls_feasible": int(lab.stats.calls_feasible),
+            "calls_infeasible": int(lab.stats.calls_infeasible),
+            "cache_hits": int(lab.stats.cache_hits),
+            "dropped_false_mis": int(lab.dropped_false_mis),
+            "certified": [bool(c) for c in lab.certified],
+        },
+    }
+    timing = {"nlp_id": record["nlp_id"], "build_s": build_s, "solver_time_s": float(lab.stats.solver_time_s),
+              "label_wall_s": float(lab.stats.wall_time_s)}
+    return record, timing
+
+
+def shard_name(split: str, k: int) -> str:
+    return f"{split}-{k:05d}"
+
+
+def n_shards(preset: Preset, split: str) -> int:
+    n = preset.split(split).n
+    return (n + preset.shard_size - 1) // preset.shard_size
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _atomic_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=1, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def shard_done(out: Path, split: str, k: int) -> dict | None:
+    """The marker of a finished shard whose files are present and intact, else None."""
+    marker = out / "shards" / f"{shard_name(split, k)}.done.json"
+    if not marker.exists():
+        return None
+    try:
+        info = json.loads(marker.read_text())
+        for fname, sha in info["files"].items():
+            p = out / "shards" / fname
+            if not p.exists() or _sha256(p) != sha:
+                return None
+    except (OSError, ValueError, KeyError):
+        return None
+    return info
+
+
+def run_shard(out: str, preset_name: str, split: str, k: int, seed: int) -> dict:
+    """Generate, label and write shard ``k`` of ``split`` (skipped when already done)."""
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    from .solve import limit_blas_threads
+    from .storage import write_shard
+
+    limit_blas_threads()
+    outp = Path(out)
+    done = shard_done(outp, split, k)
+    if done is not None:
+        return done | {"skipped": True}
+    preset = get_preset(preset_name)
+    lo = k * preset.shard_size
+    hi = min(preset.split(split).n, lo + preset.shard_size)
+    records, timings = [], []
+    t0 = time.perf_counter()
+    for i in range(lo, hi):
+        rec, tim = make_record(preset, split, i, seed)
+        records.append(rec)
+        timings.append(tim)
+    (outp / "shards").mkdir(parents=True, exist_ok=True)
+    files = write_shard(records, outp / "shards", shard_name(split, k))
+    files = {Path(f).name: sha for f, sha in files.items()}
+    info = {"split": split, "shard": k, "indices": [lo, hi], "files": files, "timings": timings,
+            "wall_s": time.perf_counter() - t0}
+    _atomic_json(outp / "shards" / f"{shard_name(split, k)}.done.json", info)
+    return info | {"skipped": False}
+
+
+def _config(preset: Preset, seed: int) -> dict:
+    from . import __version__
+    from .storage import SCHEMA_VERSION
+
+    return {"preset": preset.to_dict(), "seed": int(seed), "schema_version": SCHEMA_VERSION,
+            "fnlp_bench_version": __version__}
+
+
+def _check_config(out: Path, cfg: dict) -> None:
+    f = out / "config.json"
+    if f.exists():
+        try:
+            old = json.loads(f.read_text())
+        except ValueError:
+            raise UserError(f"{f} is corrupted; delete {out} or use another --out") from None
+        if old.get("preset", {}).get("name") != cfg["preset"]["name"] or old.get("seed") != cfg["seed"]:
+            raise UserError(f"{out} holds a dataset of preset {old.get('preset', {}).get('name')} seed {old.get('seed')}; "
+                            f"use another --out, or the same --preset and --seed to resume it")
+        if old != cfg:
+            raise UserError(f"{out} was generated with another configuration (schema or version changed); "
+                            "use another --out")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_json(f, cfg)
+
+
+def generate(preset_name: str, splits: Iterable[str], out: Path, seed: int = 0, workers: int = 1,
+             scheduler: str | None = None, progress: Callable[[int, int], None] | None = None) -> dict:
+    """Generate (or complete) ``splits`` of a preset into ``out``; returns the manifest."""
+    preset = get_preset(preset_name)
+    splits = list(splits)
+    for s in splits:
+        preset.split(s)
+    out = Path(out)
+    cfg = _config(preset, seed)
+    _check_config(out, cfg)
+    tasks = [(str(out), preset.name, s, k, int(seed)) for s in splits for k in range(n_shards(preset, s))]
+    total = len(tasks)
+    done = 0
+    if progress:
+        progress(done, total)
+    t0 = time.perf_counter()
+    if scheduler:
+        results = _run_dask(tasks, scheduler, workers, progress)
+    elif workers <= 1:
+        results = []
+        for t in tasks:
+            results.append(run_shard(*t))
+            done += 1
+            if progress:
+                progress(done, total)
+    else:
+        import multiprocessing as mp
+
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        results = []
+        with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as ex:
+            futs = [ex.submit(run_shard, *t) for t in tasks]
+            for f in as_completed(futs):
+                results.append(f.result())
+                done += 1
+                if progress:
+                    progress(done, total)
+    wall = time.perf_counter() - t0
+    return finalize(out, preset, seed, splits, results, wall)
+
+
+def _run_dask(tasks, scheduler: str, workers: int, progress) -> list[dict]:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed as das_completed
+    except ImportError:
+        raise UserError("--scheduler needs Dask distributed: pip install 'fnlp-bench[cluster]'") from None
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None)
+        client = Client(cluster)
+    else:
+        try:
+            client = Client(scheduler, timeout=10)
+        except (OSError, TimeoutError) as e:
+            raise UserError(f"cannot reach Dask scheduler {scheduler!r} ({e}); start one with "
+                            "'dask scheduler' or use --scheduler local") from None
+    try:
+        futs = [client.submit(run_shard, *t, pure=False) for t in tasks]
+        results = []
+        for i, f in enumerate(das_completed(futs), start=1):
+            results.append(f.result())
+            if progress:
+                progress(i, len(tasks))
+        return results
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def finalize(out: Path, preset: Preset, seed: int, splits: list[str], results: list[dict], wall_s: float) -> dict:
+    """Write the per-split HDF5 caches and the manifest (after every shard is done)."""
+    from .storage import dataset_statistics, write_hdf5_cache, write_manifest
+
+    files: dict[str, str] = {}
+    counts: dict[str, int] = {}
+    old = out / "manifest.json"
+    if old.exists():  # splits generated by earlier runs stay in the manifest
+        try:
+            splits = sorted(set(splits) | set(json.loads(old.read_text()).get("counts", {})))
+        except ValueError:
+            pass
+    for s in sorted(set(splits)):
+        for k in range(n_shards(preset, s)):
+            info = shard_done(out, s, k)
+            if info is None:
+                raise UserError(f"shard {shard_name(s, k)} in {out} is missing or corrupted; rerun "
+                                "fnlp-bench generate with the same arguments to complete it")
+            for f, sha in info["files"].items():
+                files[f"shards/{f}"] = sha
+        h5 = out / f"{s}.h5"
+        write_hdf5_cache(out / "shards", h5, split=s)
+        files[h5.name] = _sha256(h5)
+        counts[s] = preset.split(s).n
+    timings = [t for r in results for t in r.get("timings", [])]
+    stats = dataset_statistics(out, splits=sorted(set(splits)))
+    stats["generation"] = {
+        "wall_s_this_run": wall_s,
+        "nlps_labelled_this_run": sum(len(r.get("timings", [])) for r in results if not r.get("skipped")),
+        "median_label_wall_s": float(np.median([t["label_wall_s"] for t in timings])) if timings else None,
+    }
+    return write_manifest(out, _config(preset, seed), files, counts, stats)
+
+
+def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
+    """Check checksums and schema (``storage.verify``) and re-certify a sample of labels.
+
+    For ``sample`` NLPs per split (a seeded choice): the NLP is rebuilt from its stored scene and
+    actions and must have the stored variables, constraints and features; each stored MIS must
+    be infeasible and each of its one-variable-smaller subgraphs feasible; a stored feasible NLP
+    must solve.  Any disagreement raises :class:`UserError` naming the NLP.
+    """
+    from .actions import parse_actions
+    from .nlp import build_nlp
+    from .scene import Scene
+    from .solve import solve
+    from .storage import iter_records, load_manifest, verify
+
+    out = Path(out)
+    verify(out)
+    man = load_manifest(out)
+    rng = np.random.default_rng(seed)
+    checked = {}
+    for split in sorted(man["counts"]):
+        recs = list(iter_records(out, split))
+        pick = sorted(rng.choice(len(recs), size=min(sample, len(recs)), replace=False).tolist())
+        n_mis = 0
+        for j in pick:
+            r = recs[j]
+            nlp = build_nlp(Scene.from_json(r["scene_json"]), parse_actions("\n".join(r["actions"])))
+            if [v.name for v in nlp.variables] != list(r["variables"]["name"]):
+                raise UserError(f"{r['nlp_id']}: stored variables differ from the rebuilt NLP; regenerate {out}")
+            if not np.allclose(nlp.features(), np.asarray(r["features"]), atol=1e-6):
+                raise UserError(f"{r['nlp_id']}: stored features differ from the rebuilt NLP; regenerate {out}")
+            names = nlp.variable_names
+            s = int(r["seed"]) % (2**31)
+            if r["feasible"]:
+                if not solve(nlp, seed=s).feasible and not solve(nlp, seed=s + 1, restarts=10).feasible:
+                    raise UserError(f"{r['nlp_id']}: labelled feasible but no witness found on re-solve")
+            for m in r["mis"]:
+                mv = [names[i] for i in m]
+                if solve(nlp, mv, seed=s).feasible:
+                    raise UserError(f"{r['nlp_id']}: stored MIS {mv} is feasible on re-solve")
+                for v in mv:
+                    rest = [u for u in mv if u != v]
+                    if rest and not solve(nlp, rest, seed=s, restarts=10).feasible:
+                        raise UserError(f"{r['nlp_id']}: stored MIS {mv} is not minimal (without {v} still infeasible)")
+                n_mis += 1
+        checked[split] = {"nlps": len(pick), "mis_recertified": n_mis}
+    return {"ok": True, "checksums": "ok", "schema_version": man["schema_version"], "recertified": checked}

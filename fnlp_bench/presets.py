@@ -1,0 +1,105 @@
+"""The registry of dataset presets and splits — the single source of truth.
+
+Every command that needs a preset (``generate``, the loaders, ``info``, the evaluator and
+``report``) reads it from :data:`PRESETS`.  Names are versioned (``quick-v1``); the bare name
+(``quick``) resolves to the newest version.  Changing what a preset generates means adding a new
+version, never editing an old one.
+
+Splits (paper §V-A):
+
+* ``train`` — 2 robots, 3 blocks + 2 obstacles, sequences of 4–7 actions; its last
+  ``val_fraction`` of NLPs (by index) form the validation part (same distribution);
+* ``blocks`` — as ``train`` with 2 more blocks (+Blocks);
+* ``robots`` — as ``train`` with 1 more robot (+Robots);
+* ``actions`` — as ``train`` with sequences of 8–10 actions (+Actions).
+
+The ``tiny`` preset (for tests) keeps the object and robot counts but shortens the sequences so
+that a whole dataset takes seconds; it says so in its ``note``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from .errors import UserError
+
+SPLITS = ("train", "blocks", "robots", "actions")
+
+
+@dataclass(frozen=True)
+class SplitSpec:
+    """One split: how many NLPs, of which scene and sequence distribution."""
+
+    n: int  #: number of NLPs
+    robots: int = 2
+    blocks: int = 3
+    obstacles: int = 2
+    length: tuple[int, int] = (4, 7)  #: inclusive range of sequence lengths
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A versioned dataset recipe (read by every command)."""
+
+    name: str  #: versioned name, e.g. ``quick-v1``
+    splits: dict[str, SplitSpec]
+    shard_size: int = 8  #: NLPs per shard file (the unit of resumption and of parallel work)
+    val_fraction: float = 0.2  #: share of ``train`` (last indices) used for validation
+    max_mis: int = 10  #: conflicts enumerated per NLP
+    budget_calls: int = 600  #: solver calls per NLP's enumeration (deterministic budget)
+    restarts: int = 3  #: SLSQP restarts per verdict
+    note: str = ""
+
+    def split(self, name: str) -> SplitSpec:
+        if name not in self.splits:
+            raise UserError(f"preset {self.name} has no split {name!r}; use one of {', '.join(self.splits)}")
+        return self.splits[name]
+
+    def n_val(self) -> int:
+        return int(round(self.val_fraction * self.splits["train"].n))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["splits"] = {k: asdict(v) for k, v in self.splits.items()}
+        return d
+
+
+def _standard(n_train: int, n_test: int) -> dict[str, SplitSpec]:
+    return {
+        "train": SplitSpec(n_train),
+        "blocks": SplitSpec(n_test, blocks=5),
+        "robots": SplitSpec(n_test, robots=3),
+        "actions": SplitSpec(n_test, length=(8, 10)),
+    }
+
+
+PRESETS: dict[str, Preset] = {
+    p.name: p
+    for p in (
+        Preset("tiny-v1", {
+            "train": SplitSpec(6, length=(2, 3)),
+            "blocks": SplitSpec(3, blocks=5, length=(2, 3)),
+            "robots": SplitSpec(3, robots=3, length=(2, 3)),
+            "actions": SplitSpec(3, length=(4, 5)),
+        }, shard_size=3, val_fraction=0.34, budget_calls=150,
+            note="for tests: the splits' counts of robots and objects, but sequences shortened to 2-5 actions"),
+        Preset("quick-v1", _standard(64, 16), shard_size=8, budget_calls=400,
+               note="an end-to-end laptop run in minutes"),
+        Preset("paper-v1", _standard(4800, 500), shard_size=16, budget_calls=800,
+               note="paper scale: 4800 Train NLPs (as the paper), 500 per test split"),
+    )
+}
+ALIASES = {"tiny": "tiny-v1", "quick": "quick-v1", "paper": "paper-v1"}
+
+
+def get_preset(name: str) -> Preset:
+    """Preset by versioned name or alias; unknown names get a one-line error with a suggestion."""
+    key = ALIASES.get(name, name)
+    if key in PRESETS:
+        return PRESETS[key]
+    import difflib
+
+    options = sorted(set(PRESETS) | set(ALIASES))
+    hint = difflib.get_close_matches(name, options, n=1)
+    raise UserError(f"unknown preset {name!r}" + (f"; did you mean {hint[0]!r}?" if hint else "")
+                    + f" (known: {', '.join(options)})")
