@@ -173,8 +173,9 @@ def _config(preset: Preset, seed: int) -> dict:
     from . import __version__
     from .storage import SCHEMA_VERSION
 
-    return {"preset": preset.to_dict(), "seed": int(seed), "schema_version": SCHEMA_VERSION,
-            "fnlp_bench_version": __version__}
+    cfg = {"preset": preset.to_dict(), "seed": int(seed), "schema_version": SCHEMA_VERSION,
+           "fnlp_bench_version": __version__}
+    return json.loads(json.dumps(cfg))  # tuples -> lists: the form it has once read back from config.json
 
 
 def _check_config(out: Path, cfg: dict) -> None:

@@ -23,8 +23,14 @@ A *record* is the plain-Python description of one labelled NLP (see :func:`valid
      "constraints": {"type": [...], "subtype": [...], "variables": [[int, ...], ...]},
      "feasible": bool, "y": int8 array (n_vars,), "mis": [[int, ...], ...],
      "labelling": {"complete": bool, "budget_hit": bool, "calls_feasible": int,
-                   "calls_infeasible": int, "cache_hits": int, "solver_time_s": float,
-                   "wall_time_s": float, "certified": [bool, ...]}}
+                   "calls_infeasible": int, "cache_hits": int, "dropped_false_mis": int,
+                   "certified": [bool, ...]}}
+
+Labelling *times* are not deterministic and are therefore not part of a record: the generator keeps
+them in its ``{shard}.done.json`` markers (``"timings": [{"nlp_id", "label_wall_s",
+"solver_time_s", ...}]``), which :func:`dataset_statistics` reads when present.
+
+Shards are looked up in the dataset directory itself and in its ``shards/`` subdirectory.
 """
 
 from __future__ import annotations
@@ -67,8 +73,7 @@ LABELLING_FIELDS: dict[str, pa.DataType] = {
     "calls_feasible": pa.int64(),
     "calls_infeasible": pa.int64(),
     "cache_hits": pa.int64(),
-    "solver_time_s": pa.float64(),
-    "wall_time_s": pa.float64(),
+    "dropped_false_mis": pa.int64(),
 }
 RECORD_KEYS = frozenset({
     "nlp_id", "split", "index", "seed", "scene_json", "actions", "n_keyframes", "variables",
@@ -264,7 +269,14 @@ def validate_record(rec: Mapping) -> None:
             raise bad(f"constraint {j} has variable indices {list(vs)} outside [0, {n})")
     lab = rec["labelling"]
     if set(lab) != LABELLING_KEYS:
-        raise bad(f"labelling must have exactly the keys {sorted(LABELLING_KEYS)}")
+        raise bad(f"labelling must have exactly the keys {sorted(LABELLING_KEYS)} (timings are not stored; "
+                  f"got {sorted(lab)})")
+    for k, t in LABELLING_FIELDS.items():
+        v = lab[k]
+        if t == pa.bool_() and not isinstance(v, (bool, np.bool_)):
+            raise bad(f"labelling[{k!r}] must be a bool")
+        if t == pa.int64() and (isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer))):
+            raise bad(f"labelling[{k!r}] must be an int")
     if len(lab["certified"]) != len(rec["mis"]):
         raise bad(f"labelling['certified'] has {len(lab['certified'])} flags for {len(rec['mis'])} MIS")
     in_mis = np.zeros(n, dtype=bool)
@@ -314,7 +326,7 @@ def records_to_tables(records: list[Mapping]) -> dict[str, pa.Table]:
         "n_mis": [len(r["mis"]) for r in records],
     }
     for k, t in LABELLING_FIELDS.items():
-        cast = bool if t == pa.bool_() else (float if t == pa.float64() else int)
+        cast = bool if t == pa.bool_() else int
         nlps[f"labelling_{k}"] = [cast(r["labelling"][k]) for r in records]
     t_nlps = pa.Table.from_arrays([col(s, k, nlps[k]) for k in s.names], schema=s)
 
@@ -423,8 +435,10 @@ def _write_text_atomic(path: Path, text: str) -> None:
 
 
 def write_manifest(out_dir: Path | str, config: Mapping, files: Mapping[str, str], counts: Mapping,
-                   statistics: Mapping) -> Path:
-    """Write ``out_dir/manifest.json`` atomically (sorted keys, 2-space indent) and return its path.
+                   statistics: Mapping) -> dict:
+    """Write ``out_dir/manifest.json`` atomically (sorted keys, 2-space indent); return the manifest.
+
+    The returned dict is what :func:`load_manifest` reads back (JSON types: lists, not tuples).
 
     ``files`` maps paths relative to ``out_dir`` (POSIX separators) to their sha256; the other
     arguments must be JSON-serialisable (numpy scalars are converted).  Also records
@@ -444,9 +458,8 @@ def write_manifest(out_dir: Path | str, config: Mapping, files: Mapping[str, str
         "writer": writer_versions(),
     }
     text = json.dumps(doc, sort_keys=True, indent=2, allow_nan=False, default=_json_default) + "\n"
-    path = out / MANIFEST_NAME
-    _write_text_atomic(path, text)
-    return path
+    _write_text_atomic(out / MANIFEST_NAME, text)
+    return json.loads(text)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -524,12 +537,25 @@ def verify(directory: Path | str) -> None:
             _check_hdf5(path)
 
 
+SHARD_SUBDIRS = ("", "shards")
+
+
 def list_shards(directory: Path | str) -> list[str]:
-    """Names of the complete shards (those with a ``.nlps.parquet`` file) in ``directory``, sorted."""
+    """The complete shards (those with a ``.nlps.parquet`` file) in ``directory`` and ``directory/shards``.
+
+    Returned as paths relative to ``directory`` without the table suffix (``"shards/train-00000"``),
+    sorted within each folder, the top folder first.
+    """
     d = Path(directory)
     if not d.is_dir():
         raise UserError(f"dataset directory {d} does not exist")
-    return sorted(p.name[: -len(".nlps.parquet")] for p in d.glob("*.nlps.parquet") if not p.name.startswith("."))
+    out = []
+    for sub in SHARD_SUBDIRS:
+        folder = d / sub if sub else d
+        names = sorted(p.name[: -len(".nlps.parquet")] for p in folder.glob("*.nlps.parquet")
+                       if not p.name.startswith("."))
+        out.extend(f"{sub}/{n}" if sub else n for n in names)
+    return out
 
 
 def _read_table(path: Path, columns: list[str] | None = None) -> pa.Table:
@@ -806,7 +832,8 @@ def _median(x: np.ndarray) -> float | None:
     return float(np.median(x)) if x.size else None
 
 
-def _stats(nl: dict[str, np.ndarray], mis_size: np.ndarray, certified: np.ndarray) -> dict:
+def _stats(nl: dict[str, np.ndarray], mis_size: np.ndarray, certified: np.ndarray, wall: np.ndarray,
+           solver: np.ndarray) -> dict:
     feasible = nl["feasible"]
     calls = nl["labelling_calls_feasible"] + nl["labelling_calls_infeasible"]
     return {
@@ -821,54 +848,86 @@ def _stats(nl: dict[str, np.ndarray], mis_size: np.ndarray, certified: np.ndarra
         "n_mis": int(mis_size.size),
         "labelling": {
             "median_calls": _median(calls),
-            "median_wall_time_s": _median(nl["labelling_wall_time_s"]),
-            "median_solver_time_s": _median(nl["labelling_solver_time_s"]),
-            "total_wall_time_s": float(nl["labelling_wall_time_s"].sum()),
+            "median_calls_feasible": _median(nl["labelling_calls_feasible"]),
+            "median_calls_infeasible": _median(nl["labelling_calls_infeasible"]),
             "certified_share": _share(certified),
             "budget_hit_share": _share(nl["labelling_budget_hit"]),
             "complete_share": _share(nl["labelling_complete"]),
+            "dropped_false_mis": int(nl["labelling_dropped_false_mis"].sum()),
+            "n_timed": int(np.isfinite(wall).sum()),
+            "median_wall_time_s": _median(wall[np.isfinite(wall)]),
+            "median_solver_time_s": _median(solver[np.isfinite(solver)]),
+            "total_wall_time_s": float(wall[np.isfinite(wall)].sum()),
         },
     }
 
 
-def dataset_statistics(directory: Path | str) -> dict:
+def _shard_timings(marker: Path) -> dict[str, tuple[float, float]]:
+    """``{nlp_id: (label wall s, solver s)}`` from a generator's ``{shard}.done.json``; ``{}`` if absent."""
+    try:
+        info = json.loads(marker.read_text())
+        out = {}
+        for t in info.get("timings", []):
+            out[str(t["nlp_id"])] = (float(t.get("label_wall_s", np.nan)), float(t.get("solver_time_s", np.nan)))
+        return out
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+
+
+def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = None) -> dict:
     """Summary statistics of the Parquet shards in ``directory``, per split and in total.
 
+    ``splits`` restricts them to those splits (default: all).  Returns
     ``{"splits": {split: S}, "total": S}`` where ``S`` has ``n_nlps``, ``n_feasible``,
     ``n_infeasible``, ``infeasible_share``, ``variables_per_nlp`` / ``constraints_per_nlp``
     (``mean``, ``min``, ``max``), ``mis_per_nlp_histogram`` (MIS count -> NLPs, feasible NLPs
-    count as 0), ``mis_size_histogram`` (size -> MIS), ``n_mis`` and ``labelling`` (``median_calls``
-    (feasible + infeasible solver calls), ``median_wall_time_s``, ``median_solver_time_s``,
-    ``total_wall_time_s``, ``certified_share`` (of MIS), ``budget_hit_share``, ``complete_share``).
-    Shares and medians are ``None`` when undefined.  Histogram keys are strings (JSON).
+    count as 0), ``mis_size_histogram`` (size -> MIS), ``n_mis`` and ``labelling``:
+    ``median_calls`` (feasible + infeasible solver calls per NLP), ``median_calls_feasible``,
+    ``median_calls_infeasible``, ``certified_share`` (of MIS), ``budget_hit_share``,
+    ``complete_share``, ``dropped_false_mis`` (sum), and, from the ``{shard}.done.json`` markers
+    when present, ``n_timed`` (NLPs with a timing), ``median_wall_time_s``,
+    ``median_solver_time_s``, ``total_wall_time_s``.  Shares and medians are ``None`` when
+    undefined.  Histogram keys are strings (JSON).
     """
     d = Path(directory)
     _check_manifest_version(d)
-    cols = ["split", "n_variables", "n_constraints", "feasible", "n_mis"] + [f"labelling_{k}" for k in LABELLING_FIELDS]
-    nl_parts, size_parts, cert_parts, mis_split = [], [], [], []
+    keep = None if splits is None else set(splits)
+    cols = ["nlp_id", "split", "n_variables", "n_constraints", "feasible", "n_mis"] + [
+        f"labelling_{k}" for k in LABELLING_FIELDS]
+    nl_parts, size_parts, cert_parts, mis_split, wall_parts, solver_parts = [], [], [], [], [], []
     for shard in list_shards(d):
         files = shard_files(shard)
         nl = _read_table(d / files["nlps"], cols)
         mt = _read_table(d / files["mis"], ["variables", "certified"])
+        split_np = np.asarray(nl["split"].to_pylist(), dtype=object)
+        mis_split_np = np.repeat(split_np, nl["n_mis"].to_numpy())
+        keep_nlp = np.ones(len(split_np), bool) if keep is None else np.isin(split_np, list(keep))
+        keep_mis = np.ones(len(mis_split_np), bool) if keep is None else np.isin(mis_split_np, list(keep))
+        if not keep_nlp.any():
+            continue
+        nl = nl.filter(pa.array(keep_nlp))
         nl_parts.append(nl)
-        size_parts.append(pc.list_value_length(mt["variables"]).to_numpy(zero_copy_only=False))
-        cert_parts.append(mt["certified"].to_numpy(zero_copy_only=False))
-        mis_split.append(np.repeat(np.asarray(nl["split"].to_pylist(), dtype=object), nl["n_mis"].to_numpy()))
+        size_parts.append(pc.list_value_length(mt["variables"]).to_numpy(zero_copy_only=False)[keep_mis])
+        cert_parts.append(mt["certified"].to_numpy(zero_copy_only=False)[keep_mis])
+        mis_split.append(mis_split_np[keep_mis])
+        tim = _shard_timings(d / f"{shard}.done.json")
+        pairs = [tim.get(i, (np.nan, np.nan)) for i in nl["nlp_id"].to_pylist()]
+        wall_parts.append(np.array([p[0] for p in pairs], dtype=float))
+        solver_parts.append(np.array([p[1] for p in pairs], dtype=float))
     if not nl_parts:
-        empty = {c: np.zeros(0) for c in cols}
-        empty["feasible"] = np.zeros(0, bool)
-        return {"splits": {}, "total": _stats(empty, np.zeros(0), np.zeros(0, bool))}
-    table = pa.concat_tables(nl_parts)
-    nl = {c: table[c].to_numpy(zero_copy_only=False) for c in cols}
+        table = SCHEMAS["nlps"].empty_table().select(cols)
+    else:
+        table = pa.concat_tables(nl_parts)
+    nl = {c: table[c].to_numpy(zero_copy_only=False) for c in cols if c != "nlp_id"}
     for c in ("feasible", "labelling_budget_hit", "labelling_complete"):
         nl[c] = nl[c].astype(bool)
     split_col = nl["split"].astype(object)
-    sizes = np.concatenate(size_parts).astype(np.int64)
-    cert = np.concatenate(cert_parts).astype(bool)
-    ms = np.concatenate(mis_split) if mis_split else np.zeros(0, object)
-    out = {"splits": {}, "total": _stats(nl, sizes, cert)}
+    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
+    sizes, cert, ms = cat(size_parts, np.int64), cat(cert_parts, bool), cat(mis_split, object)
+    wall, solver = cat(wall_parts, float), cat(solver_parts, float)
+    out = {"splits": {}, "total": _stats(nl, sizes, cert, wall, solver)}
     for s in sorted(set(split_col.tolist())):
         m = split_col == s
         mm = ms == s
-        out["splits"][s] = _stats({c: v[m] for c, v in nl.items()}, sizes[mm], cert[mm])
+        out["splits"][s] = _stats({c: v[m] for c, v in nl.items()}, sizes[mm], cert[mm], wall[m], solver[m])
     return out

@@ -12,6 +12,7 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Mapping
 
 import numpy as np
 import torch
@@ -172,31 +173,35 @@ class FNLPDataset(Dataset):
             pass
 
 
-def collate_graphs(graphs: list[Graph]) -> GraphBatch:
+def collate_graphs(graphs: list[Graph], arity: Mapping[str, int] | None = None) -> GraphBatch:
     """Disjoint union of ``graphs``: local edge indices are shifted by each graph's variable offset.
 
-    Within a constraint type, rows of different widths are padded with ``-1`` to the widest.
-    Every edge type present in any graph appears in ``edges`` (possibly with 0 rows).
+    Within a constraint type, rows of different widths are padded with ``-1`` to the widest, or to
+    ``arity[type]`` if that is wider (pass a fixed ``arity`` via :func:`functools.partial` when the
+    model needs the same width for every batch and split; a cache's widths are the widest rows it
+    contains, see ``FNLPDataset.edge_arity``).  Every edge type present in any graph, or named in
+    ``arity``, appears in ``edges`` (possibly with 0 rows).
     """
     if not graphs:
         raise ValueError("collate_graphs: empty list")
     sizes = torch.tensor([g.num_nodes for g in graphs], dtype=torch.long)
     ptr = torch.zeros(len(graphs) + 1, dtype=torch.long)
     ptr[1:] = torch.cumsum(sizes, 0)
-    types: list[str] = []
+    arity = dict(arity or {})
+    types: list[str] = list(arity)
     for g in graphs:
         types.extend(t for t in g.edges if t not in types)
     edges = {}
     for t in types:
         parts = [(g.edges[t], int(ptr[k])) for k, g in enumerate(graphs) if t in g.edges]
-        w = max(int(e.shape[1]) for e, _ in parts)
+        w = max([int(e.shape[1]) for e, _ in parts] + [arity.get(t, 0)])
         rows = []
         for e, off in parts:
             shifted = torch.where(e >= 0, e + off, e)
             if e.shape[1] < w:
                 shifted = torch.cat([shifted, torch.full((e.shape[0], w - e.shape[1]), -1, dtype=torch.long)], 1)
             rows.append(shifted)
-        edges[t] = torch.cat(rows, 0)
+        edges[t] = torch.cat(rows, 0) if rows else torch.full((0, w), -1, dtype=torch.long)
     return GraphBatch(
         x=torch.cat([g.x for g in graphs], 0),
         y=torch.cat([g.y for g in graphs], 0),

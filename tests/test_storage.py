@@ -102,8 +102,7 @@ def make_fake_record(rng: np.random.Generator, index: int, split: str) -> dict:
             "calls_feasible": int(rng.integers(0, 50)),
             "calls_infeasible": int(rng.integers(0, 50)),
             "cache_hits": int(rng.integers(0, 20)),
-            "solver_time_s": float(rng.random() * 10),
-            "wall_time_s": float(rng.random() * 20),
+            "dropped_false_mis": int(rng.integers(0, 2)),
             "certified": [bool(rng.random() < 0.8) for _ in mis],
         },
     }
@@ -141,7 +140,8 @@ def dataset(tmp_path: Path):
     for s in recs:
         files |= storage.write_hdf5_cache(d, d / f"{s}.h5", split=s)
     stats = storage.dataset_statistics(d)
-    storage.write_manifest(d, {"n_train": 12, "n_test": 5}, files, {"train": 12, "test": 5}, stats)
+    man = storage.write_manifest(d, {"n_train": 12, "n_test": 5}, files, {"train": 12, "test": 5}, stats)
+    assert man == storage.load_manifest(d)
     return d, recs, files
 
 
@@ -201,9 +201,7 @@ def test_parquet_schema(dataset):
 
 def test_invalid_record_rejected(tmp_path):
     rec = make_fake_records(1, "train", seed=6)[0]
-    bad = dict(rec, y=np.zeros_like(rec["y"]))
-    if rec["mis"] and (rec["y"] == 0).all():
-        bad["mis"] = []
+    bad = dict(rec, y=np.zeros_like(rec["y"]), mis=[], labelling=dict(rec["labelling"], certified=[]))
     with pytest.raises(ValueError, match="train-000000"):
         storage.write_shard([bad], tmp_path, "s")
     with pytest.raises(ValueError, match="unexpected keys"):
@@ -220,6 +218,10 @@ def test_read_split_and_pandas(dataset):
     assert tabs["variables"].num_rows == sum(len(r["y"]) for r in recs["train"])
     with pytest.raises(UserError, match="no NLPs of split 'nope'"):
         storage.read_split(d, "nope")
+
+
+def test_pandas_reads_tables(dataset):
+    d, recs, _ = dataset
     pd = pytest.importorskip("pandas")
     nlps = pd.read_parquet(d / "train-00000.nlps.parquet")
     assert list(nlps["nlp_id"]) == [r["nlp_id"] for r in recs["train"][:7]]
@@ -227,14 +229,14 @@ def test_read_split_and_pandas(dataset):
     first = var[var["nlp_id"] == recs["train"][7]["nlp_id"]]
     np.testing.assert_array_equal(np.stack(first["features"].to_numpy()), recs["train"][7]["features"])
     assert list(first["y"]) == list(recs["train"][7]["y"])
-    mis = tabs["mis"].to_pandas()
+    mis = storage.read_split(d, "train")["mis"].to_pandas()
     assert len(mis) == sum(len(r["mis"]) for r in recs["train"])
 
 
 def test_duckdb_reads_tables(dataset):
     duckdb = pytest.importorskip("duckdb")
     d, recs, _ = dataset
-    n = duckdb.sql(f"SELECT count(*) FROM '{d}/*.nlps.parquet' WHERE split = 'train'").fetchone()[0]
+    n = duckdb.sql(f"SELECT count(*) FROM '{d}/*.nlps.parquet' WHERE split = 'train'").fetchall()[0][0]
     assert n == 12
 
 
@@ -370,3 +372,31 @@ def test_incomplete_shard_invisible(tmp_path):
     (tmp_path / ".b.nlps.parquet.tmp-1").write_bytes(b"partial")
     assert storage.list_shards(tmp_path) == ["a"]
     assert len(list(storage.iter_records(tmp_path, "train"))) == 3
+
+
+def test_generator_layout_shards_subdir_and_timings(tmp_path):
+    """The generator's layout: shards in DIR/shards with {shard}.done.json timing markers."""
+    out = tmp_path / "gen"
+    train, test = make_fake_records(4, "train", seed=8), make_fake_records(2, "test", seed=9)
+    storage.write_shard(train, out / "shards", "train-00000")
+    storage.write_shard(test, out / "shards", "test-00000")
+    timings = [{"nlp_id": r["nlp_id"], "build_s": 0.1, "solver_time_s": 1.0 + i, "label_wall_s": 2.0 + i}
+               for i, r in enumerate(train)]
+    (out / "shards" / "train-00000.done.json").write_text(json.dumps({"timings": timings}))
+    assert storage.list_shards(out) == ["shards/test-00000", "shards/train-00000"]
+    for a, b in zip(train, storage.iter_records(out, "train")):
+        assert_records_equal(a, b)
+    st = storage.dataset_statistics(out, splits=["train"])
+    assert list(st["splits"]) == ["train"] and st["total"]["n_nlps"] == 4
+    lab = st["splits"]["train"]["labelling"]
+    assert lab["n_timed"] == 4 and lab["median_wall_time_s"] == 3.5 and lab["median_solver_time_s"] == 2.5
+    st = storage.dataset_statistics(out)
+    assert st["splits"]["test"]["labelling"]["median_wall_time_s"] is None and st["total"]["n_nlps"] == 6
+    h = storage.write_hdf5_cache(out / "shards", out / "train.h5", split="train")
+    assert h == storage.write_hdf5_cache(train, tmp_path / "train.h5")
+
+
+def test_statistics_empty(tmp_path):
+    st = storage.dataset_statistics(tmp_path)
+    assert st["splits"] == {} and st["total"]["n_nlps"] == 0 and st["total"]["infeasible_share"] is None
+    json.dumps(st, allow_nan=False)

@@ -1,0 +1,137 @@
+"""Dataset generation: determinism, resumption after kill -9, Dask, presets, bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fnlp_bench.errors import UserError
+from fnlp_bench.generate import generate, instance_seed, n_shards, shard_done
+from fnlp_bench.presets import PRESETS, SPLITS, get_preset
+
+SPLIT = "train"  # tiny train: 6 NLPs in 2 shards of 3
+
+
+def _data_shas(out: Path) -> dict[str, str]:
+    man = json.loads((out / "manifest.json").read_text())
+    return dict(man["files"])
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ref")
+    generate("tiny", [SPLIT], out, seed=0, workers=1)
+    return out
+
+
+def test_registry_is_consistent():
+    for name, p in PRESETS.items():
+        assert p.name == name and set(p.splits) == set(SPLITS)
+        assert 0 < p.n_val() < p.splits["train"].n
+    assert get_preset("quick").name == "quick-v1"
+    assert get_preset("paper").splits["train"].n == 4800
+    assert get_preset("paper").splits["actions"].length == (8, 10)
+    assert get_preset("quick").splits["robots"].robots == 3
+    assert get_preset("quick").splits["blocks"].blocks == 5
+    with pytest.raises(UserError, match="did you mean 'quick'"):
+        get_preset("quik")
+
+
+def test_instance_seeds_distinct_and_stable():
+    seeds = {instance_seed(0, s, i) for s in SPLITS for i in range(200)}
+    assert len(seeds) == 800
+    assert instance_seed(0, "train", 3) == instance_seed(0, "train", 3)
+    assert instance_seed(0, "train", 3) != instance_seed(1, "train", 3)
+
+
+def test_manifest_and_records(reference):
+    man = json.loads((reference / "manifest.json").read_text())
+    assert man["counts"] == {SPLIT: 6}
+    assert (reference / f"{SPLIT}.h5").exists()
+    for k in range(n_shards(get_preset("tiny"), SPLIT)):
+        assert shard_done(reference, SPLIT, k) is not None
+    from fnlp_bench.storage import iter_records
+
+    recs = list(iter_records(reference, SPLIT))
+    assert [r["index"] for r in recs] == list(range(6))
+    for r in recs:
+        y = np.asarray(r["y"])
+        in_mis = {i for m in r["mis"] for i in m}
+        assert set(np.nonzero(y == 0)[0].tolist()) == in_mis
+        if r["feasible"]:
+            assert not r["mis"] and y.min() == 1
+
+
+def test_same_seed_same_bytes_across_worker_counts(reference, tmp_path):
+    out = tmp_path / "w2"
+    generate("tiny", [SPLIT], out, seed=0, workers=2)
+    assert _data_shas(out) == _data_shas(reference)
+
+
+def test_dask_local_cluster_same_bytes(reference, tmp_path):
+    pytest.importorskip("dask.distributed")
+    out = tmp_path / "dask"
+    generate("tiny", [SPLIT], out, seed=0, workers=2, scheduler="local")
+    assert _data_shas(out) == _data_shas(reference)
+
+
+def test_kill_9_then_resume_gives_same_dataset(reference, tmp_path):
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "fnlp_bench.cli", "generate", "--preset", "tiny", "--split", SPLIT,
+           "--out", str(out), "--seed", "0", "--workers", "1", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    # kill -9 while the first (slow) shard is being labelled
+    deadline = time.time() + 60
+    while time.time() < deadline and not (out / "config.json").exists():
+        time.sleep(0.02)
+    time.sleep(1.0)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "manifest.json").exists()  # nothing looks complete
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert _data_shas(out) == _data_shas(reference)
+
+
+def test_crash_between_shards_resumes_only_missing_work(reference, tmp_path):
+    import shutil
+
+    out = tmp_path / "partial"
+    shutil.copytree(reference, out)
+    # the state a crash after shard 0 leaves: shard 1's marker and the manifest never written,
+    # and a half-written temporary file lying around
+    (out / "manifest.json").unlink()
+    (out / "shards" / "train-00001.done.json").unlink()
+    (out / "shards" / "train-00001.nlps.parquet.tmp").write_bytes(b"partial")
+    man = generate("tiny", [SPLIT], out, seed=0, workers=1)
+    assert man["statistics"]["generation"]["nlps_labelled_this_run"] == 3  # only shard 1 redone
+    assert _data_shas(out) == _data_shas(reference)
+
+
+def test_other_seed_other_data(reference, tmp_path):
+    out = tmp_path / "s1"
+    generate("tiny", [SPLIT], out, seed=1, workers=1)
+    assert _data_shas(out) != _data_shas(reference)
+
+
+def test_mismatched_config_is_refused(reference):
+    with pytest.raises(UserError, match="seed 0"):
+        generate("tiny", [SPLIT], reference, seed=5, workers=1)
+
+
+def test_cli_errors_exit_2(tmp_path):
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "fnlp_bench.cli", *args], capture_output=True, text=True)
+
+    r = run("generate", "--preset", "nope", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "unknown preset 'nope'" in r.stderr and "Traceback" not in r.stderr
+    r = run("info", str(tmp_path / "missing"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
