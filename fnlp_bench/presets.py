@@ -83,7 +83,7 @@ PRESETS: dict[str, Preset] = {
             "actions": SplitSpec(3, length=(4, 5)),
         }, shard_size=3, val_fraction=0.34, budget_calls=150,
             note="for tests: the splits' counts of robots and objects, but sequences shortened to 2-5 actions"),
-        Preset("quick-v1", _standard(64, 16), shard_size=8, budget_calls=400,
+        Preset("quick-v1", _standard(48, 10), shard_size=6, budget_calls=250,
                note="an end-to-end laptop run in minutes"),
         Preset("paper-v1", _standard(4800, 500), shard_size=16, budget_calls=800,
                note="paper scale: 4800 Train NLPs (as the paper), 500 per test split"),

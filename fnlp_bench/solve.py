@@ -21,8 +21,9 @@ Verdict: feasible iff some restart reaches ``max violation <= tol`` (``FEASIBILI
 subgraph and checked against every original constraint (``nlp.max_violation``).  A restart is
 abandoned early when the violation stalls (not down by 10 % over ``STALL_WINDOW`` iterations).
 Restarts: 0 = the NLP's seeds (or a given warm start); 1 = *staged*: the time prefixes
-``t <= T`` of the subgraph are solved in turn, each warm-started from the previous one's witness,
-and the joint problem starts from the result (when the subgraph spans one keyframe: seeds with
+``t <= T`` of the subgraph are solved in turn (each with the full restart budget, unstaged),
+each warm-started from the previous one's witness, and the joint problem starts from the result;
+a prefix judged infeasible ends the solve with an infeasible verdict (monotonicity) (when the subgraph spans one keyframe: seeds with
 joint noise σ = 0.3 rad and random relative poses within their bounds); ≥ 2 = random joint
 angles within limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
 """
@@ -648,9 +649,13 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
     times = sorted({nlp.variable(n).t for n in names})
     for k in range(max(1, restarts)):
         if k == 1 and staged and len(times) > 1:
-            # staged restart: solve growing time prefixes, each warm-started from the last
-            values, iters = _staged_values(nlp, names, times, base_values, tol, ex, seed)
+            # staged restart: solve growing time prefixes, each warm-started from the last; a
+            # prefix judged infeasible (with the full restart budget) proves the whole subgraph
+            # infeasible by monotonicity, at the same level of trust as any infeasible verdict
+            values, iters, bad = _staged_values(nlp, names, times, base_values, tol, ex, seed, restarts, max_iter)
             total_iters += iters
+            if bad is not None:
+                return result(False, None, best_v, total_iters, k + 1, None, f"infeasible time prefix t<={bad}")
             x0 = rp.x_from_values(values)
         else:
             x0 = _restart_x0(rp, k, base_values, rng)
@@ -667,23 +672,25 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
 
 
 def _staged_values(nlp: FactoredNLP, names: list[str], times: list[int], base_values: dict, tol: float,
-                   exclude: frozenset, seed: int) -> tuple[dict[str, np.ndarray], int]:
+                   exclude: frozenset, seed: int, restarts: int, max_iter: int
+                   ) -> tuple[dict[str, np.ndarray], int, int | None]:
     """Initial values from solving the time prefixes ``t <= T`` of the subgraph in turn.
 
     Each prefix is warm-started from the previous prefix's witness (and the seeds for the new
-    keyframe).  Stops at the first prefix that is not solved (its best values are kept).
+    keyframe) and solved with the full restart budget (without staging).  Returns the values, the
+    iterations spent, and the first ``T`` whose prefix is infeasible (None if all solved).
     """
     values = dict(base_values)
     iters = 0
     for T in times[:-1]:
         sub = [n for n in names if nlp.variable(n).t <= T]
-        r = solve(nlp, sub, restarts=2, tol=tol, seed=seed + T, warm_start=values, certify=False,
-                  exclude_types=exclude, staged=False)
+        r = solve(nlp, sub, restarts=restarts, tol=tol, seed=seed + T, warm_start=values, certify=True,
+                  exclude_types=exclude, staged=False, max_iter=max_iter)
         iters += r.iterations
         if not r.feasible:
-            break
+            return values, iters, T
         values.update(r.witness)
-    return values, iters
+    return values, iters, None
 
 
 def _witness(rp: ReducedProblem, x: np.ndarray) -> dict[str, np.ndarray]:

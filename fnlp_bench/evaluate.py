@@ -1,0 +1,234 @@
+"""Fixed metric definitions for Table I (variable accuracy) and Table II (CCA conflicts); see ``docs/metrics.md``.
+
+:class:`Evaluator` scores predictions ``y_pred`` = per-variable probability that the variable is
+**feasible** (in no minimal infeasible subgraph, label ``y = 1``).  :func:`predict` gives those
+probabilities for a trained run, :func:`evaluate_run` scores a run on dataset splits.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from .errors import UserError
+
+__all__ = ["Evaluator", "predict", "evaluate_run", "predicted_components"]
+
+
+def _find(parent: list[int], a: int) -> int:
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+def predicted_components(y_pred: np.ndarray, edges: Mapping[str, np.ndarray] | Iterable[Sequence[int]],
+                         threshold: float = 0.5) -> list[frozenset[int]]:
+    """Connected components of the variable-induced subgraph ``G[{i : y_pred[i] < threshold}]``.
+
+    ``edges``: ``{type: (n_cons, arity)}`` local variable indices, ``-1`` padded (HDF5 layout), or
+    an iterable of variable-index lists.  A constraint joins its variables only if *all* of them
+    are candidates (variable-induced subgraph).  Candidates without such a constraint are
+    singleton components.  Components are sorted by their smallest variable.
+    """
+    y_pred = np.asarray(y_pred, dtype=float)
+    cand = np.flatnonzero(y_pred < threshold)
+    is_cand = np.zeros(len(y_pred), bool)
+    is_cand[cand] = True
+    parent = list(range(len(y_pred)))
+    rows: Iterable = (r for e in edges.values() for r in np.asarray(e).tolist()) if isinstance(edges, Mapping) else edges
+    for row in rows:
+        vs = [int(v) for v in row if int(v) >= 0]
+        if vs and max(vs) >= len(y_pred):
+            raise ValueError(f"constraint on variable {max(vs)}, but y_pred has only {len(y_pred)} entries (index out of range)")
+        if not vs or not all(is_cand[v] for v in vs):
+            continue
+        r0 = _find(parent, vs[0])
+        for v in vs[1:]:
+            rv = _find(parent, v)
+            if rv != r0:
+                parent[rv] = r0
+    groups: dict[int, set[int]] = {}
+    for v in cand.tolist():
+        groups.setdefault(_find(parent, v), set()).add(v)
+    return sorted((frozenset(g) for g in groups.values()), key=min)
+
+
+class Evaluator:
+    """Table I and Table II metrics of per-variable feasibility predictions (definitions: ``docs/metrics.md``).
+
+    ``y_pred[i]`` is the predicted **probability that variable i is feasible**, i.e. in no minimal
+    infeasible subgraph (label ``y_i = 1``); ``1 - y_pred[i]`` is the probability that it belongs to
+    some MIS.  A variable is *predicted infeasible* iff ``y_pred[i] < threshold`` (0.5), so a
+    prediction of exactly 0.5 counts as feasible.
+
+    * Table I: ``acc_feasible`` = share of variables with ``y = 1`` predicted feasible,
+      ``acc_infeasible`` = share of variables with ``y = 0`` predicted infeasible, pooled over all
+      variables of all NLPs (micro averages).
+    * Table II (CCA at ``threshold``): predicted components = connected components of
+      ``G[{i : y_pred[i] < threshold}]`` through the non-unary constraints; a true MIS ``M`` is
+      *found* if some predicted component ``C ⊇ M``; ``found_over_total`` = found MIS / all true
+      MIS; a predicted component is *found* if it contains at least one true MIS and *minimal* if
+      it equals a true MIS exactly; ``minimal_over_found`` = minimal components / found components;
+      ``no_mis_share`` = components containing no true MIS / all components (a proxy for
+      "predicted subgraphs that are feasible": exact where the NLP's MIS enumeration was complete,
+      an upper bound otherwise — exact feasibility needs solves).
+    """
+
+    expected_input_format = (
+        "per NLP: y_pred = float array (n_variables,) in [0, 1], in the NLP's variable order "
+        "(var_index), the predicted probability that the variable is FEASIBLE (label y=1, in no "
+        "minimal infeasible subgraph); a variable is predicted infeasible iff y_pred < threshold "
+        "(default 0.5). evaluate_split takes {nlp_id: y_pred}; evaluate takes an iterable of dicts "
+        "{'y': int array (n,), 'y_pred': float array (n,), 'edges': {type: (n_cons, arity) int, -1 "
+        "padded} or list of variable-index lists, 'mis': list of variable-index lists, optional "
+        "'complete': bool (MIS enumeration complete)}"
+    )
+
+    def __init__(self, threshold: float = 0.5) -> None:
+        self.threshold = float(threshold)
+
+    def nlp_counts(self, y: np.ndarray, y_pred: np.ndarray, edges, mis: Sequence[Sequence[int]],
+                   complete: bool = True) -> dict:
+        """Raw counts of one NLP (summed by :meth:`evaluate`)."""
+        y = np.asarray(y).astype(int)
+        y_pred = np.asarray(y_pred, dtype=float)
+        if y.shape != y_pred.shape or y.ndim != 1:
+            raise ValueError(f"y_pred has shape {y_pred.shape}, labels have shape {y.shape}; "
+                             f"expected {self.expected_input_format}")
+        if y_pred.size and (not np.all(np.isfinite(y_pred)) or y_pred.min() < 0 or y_pred.max() > 1):
+            raise ValueError("y_pred must be probabilities in [0, 1] (of being FEASIBLE), not logits")
+        pred_feas = y_pred >= self.threshold
+        comps = predicted_components(y_pred, edges, self.threshold)
+        true = [frozenset(int(v) for v in m) for m in mis]
+        found_mis = sum(1 for m in true if any(m <= c for c in comps))
+        with_mis = [c for c in comps if any(m <= c for m in true)]
+        minimal = sum(1 for c in comps if c in set(true))
+        n_none = len(comps) - len(with_mis)
+        return {
+            "n_variables": int(y.size),
+            "n_feasible": int((y == 1).sum()), "correct_feasible": int(((y == 1) & pred_feas).sum()),
+            "n_infeasible": int((y == 0).sum()), "correct_infeasible": int(((y == 0) & ~pred_feas).sum()),
+            "n_true_mis": len(true), "n_found_mis": int(found_mis),
+            "n_components": len(comps), "n_found_components": len(with_mis), "n_minimal_components": int(minimal),
+            "n_components_no_mis": int(n_none), "n_components_no_mis_complete": int(n_none) if complete else 0,
+            "n_components_complete": len(comps) if complete else 0,
+        }
+
+    def evaluate(self, items: Iterable[Mapping]) -> dict:
+        """Metrics over NLPs given as dicts (see :attr:`expected_input_format`)."""
+        tot: dict[str, int] = {}
+        n = 0
+        for it in items:
+            c = self.nlp_counts(it["y"], it["y_pred"], it["edges"], it.get("mis", []), bool(it.get("complete", True)))
+            for k, v in c.items():
+                tot[k] = tot.get(k, 0) + v
+            n += 1
+        return self._metrics(tot, n)
+
+    def _metrics(self, tot: Mapping[str, int], n: int) -> dict:
+        g = lambda k: tot.get(k, 0)  # noqa: E731
+        r = lambda a, b: (g(a) / g(b)) if g(b) else None  # noqa: E731
+        return {
+            "n_nlps": n, "n_variables": g("n_variables"), "threshold": self.threshold,
+            "table1": {"acc_feasible": r("correct_feasible", "n_feasible"),
+                       "acc_infeasible": r("correct_infeasible", "n_infeasible"),
+                       **{k: g(k) for k in ("n_feasible", "correct_feasible", "n_infeasible", "correct_infeasible")}},
+            "table2": {"found_over_total": r("n_found_mis", "n_true_mis"),
+                       "minimal_over_found": r("n_minimal_components", "n_found_components"),
+                       "no_mis_share": r("n_components_no_mis", "n_components"),
+                       "no_mis_share_complete_labelling": r("n_components_no_mis_complete", "n_components_complete"),
+                       **{k: g(k) for k in ("n_true_mis", "n_found_mis", "n_components", "n_found_components",
+                                            "n_minimal_components", "n_components_no_mis",
+                                            "n_components_complete", "n_components_no_mis_complete")}},
+        }
+
+    def evaluate_split(self, data_dir: Path | str, split: str, predictions: Mapping[str, np.ndarray],
+                       nlp_ids: Iterable[str] | None = None) -> dict:
+        """Score ``{nlp_id: y_pred}`` on one split: labels and edges from ``{split}.h5``, MIS from the Parquet shards.
+
+        Every NLP of the split (or of ``nlp_ids``, a subset to score) must have a prediction.
+        """
+        from . import storage
+        from .torchdata import FNLPDataset
+
+        d = Path(data_dir)
+        ds = FNLPDataset(d / f"{split}.h5", in_memory=True)
+        tabs = storage.read_split(d, split)
+        mis: dict[str, list[list[int]]] = {}
+        for nid, vs in zip(tabs["mis"]["nlp_id"].to_pylist(), tabs["mis"]["variables"].to_pylist()):
+            mis.setdefault(nid, []).append(vs)
+        complete = dict(zip(tabs["nlps"]["nlp_id"].to_pylist(), tabs["nlps"]["labelling_complete"].to_pylist()))
+        keep = set(ds.nlp_ids) if nlp_ids is None else set(nlp_ids)
+        missing = [i for i in ds.nlp_ids if i in keep and i not in predictions]
+        if missing:
+            raise UserError(f"no prediction for {len(missing)} NLP(s) of split {split}, e.g. {missing[0]}")
+
+        def items():
+            for k in range(len(ds)):
+                if ds.nlp_ids[k] not in keep:
+                    continue
+                gr = ds[k]
+                yield {"y": gr.y.numpy(), "y_pred": np.asarray(predictions[gr.nlp_id]),
+                       "edges": {t: e.numpy() for t, e in gr.edges.items()}, "mis": mis.get(gr.nlp_id, []),
+                       "complete": bool(complete.get(gr.nlp_id, True))}
+
+        out = self.evaluate(items())
+        ds.close()
+        out["split"] = split
+        return out
+
+
+@torch.no_grad()
+def predict(model: torch.nn.Module, config, data_dir: Path | str, split: str, batch_size: int = 64) -> dict[str, np.ndarray]:
+    """``{nlp_id: y_pred}``: probability of being FEASIBLE per variable (sigmoid of the model's logits)."""
+    from .train import _to, forward, load_source
+
+    src = load_source(config, data_dir, split)
+    model.eval()
+    out: dict[str, np.ndarray] = {}
+    idx = list(range(len(src)))
+    for k in range(0, len(idx), batch_size):
+        b = _to(src.batch(idx[k:k + batch_size]), config.device)
+        p = torch.sigmoid(forward(model, b)).cpu().numpy()
+        ptr = b.ptr.cpu().numpy()
+        for j, nid in enumerate(b.nlp_ids):
+            out[nid] = p[ptr[j]:ptr[j + 1]]
+    return out
+
+
+def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
+                 threshold: float = 0.5, write: bool = False) -> dict:
+    """``{split: Evaluator metrics}`` of a trained run (default: every split of the dataset).
+
+    With ``write=True`` also saves them as ``<run_dir>/evaluation.json``.  The ``train`` split is
+    scored whole (train and validation parts together); the pseudo-split ``val`` scores only its
+    validation part (the held-out NLPs that early stopping used).
+    """
+    from . import storage
+    from .train import load_model
+
+    model, config = load_model(run_dir)
+    if config.threads:
+        torch.set_num_threads(int(config.threads))
+    splits = list(splits) if splits is not None else storage.splits(data_dir)
+    ev = Evaluator(threshold)
+    out = {}
+    for s in splits:
+        if s == "val":
+            from .train import load_source, split_train_val
+
+            src = load_source(config, data_dir, "train")
+            _, va = split_train_val(src, data_dir)
+            out[s] = ev.evaluate_split(data_dir, "train", predict(model, config, data_dir, "train"),
+                                       nlp_ids=[src.nlp_ids[i] for i in va])
+            out[s]["split"] = "val"
+        else:
+            out[s] = ev.evaluate_split(data_dir, s, predict(model, config, data_dir, s))
+    if write:
+        (Path(run_dir) / "evaluation.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
+    return out
