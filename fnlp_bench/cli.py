@@ -310,6 +310,71 @@ def validate(data: Path = typer.Argument(..., help="Dataset folder."),
     _emit(run(data, sample=sample))
 
 
+_MODELS = ("gnn", "mlp", "mlp-seq")
+
+
+def _check_model(model: str) -> str:
+    if model not in _MODELS:
+        import difflib
+
+        hint = difflib.get_close_matches(model, _MODELS, n=1)
+        raise UserError(f"unknown model {model!r}" + (f"; did you mean {hint[0]!r}?" if hint else "")
+                        + f" (use one of {', '.join(_MODELS)})")
+    return model
+
+
+def _check_data(data: Path) -> None:
+    from .storage import load_manifest
+
+    load_manifest(data)  # one-line UserError when missing / wrong version
+
+
+@app.command()
+def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
+          data: Path = typer.Option(Path("data/quick"), "--data", help="Dataset folder (fnlp-bench generate)."),
+          out: Path = typer.Option(None, "--out", help="Run folder (default runs/<model>-seed<seed>)."),
+          seed: int = typer.Option(0), epochs: int = typer.Option(100, min=1), hidden: int = typer.Option(64, min=4),
+          rounds: int = typer.Option(4, min=1, help="Message-passing rounds (GNN)."),
+          lr: float = typer.Option(1e-3), batch_size: int = typer.Option(16, min=1),
+          patience: int = typer.Option(15, min=1), progress: bool = typer.Option(True)) -> None:
+    """Train a model on the dataset's train split (early stopping on its validation part)."""
+    from .train import TrainConfig, train as run
+
+    _check_model(model)
+    _check_data(data)
+    out = out or Path("runs") / f"{model}-seed{seed}"
+    cfg = TrainConfig(model=model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
+                      batch_size=batch_size, patience=patience)
+    res = run(cfg, data, out, progress=progress)
+    _emit({k: v for k, v in res.items() if k != "history"})
+
+
+@app.command()
+def evaluate(run: Path = typer.Option(..., "--run", help="Run folder written by fnlp-bench train."),
+             data: Path = typer.Option(Path("data/quick"), "--data", help="Dataset folder."),
+             threshold: float = typer.Option(0.5, min=0.0, max=1.0)) -> None:
+    """Tables I and II metrics of a trained run on every split (writes <run>/evaluation.json)."""
+    from .evaluate import evaluate_run
+
+    if not (run / "model.pt").exists():
+        raise UserError(f"{run}: no model.pt; train first with 'fnlp-bench train --out {run}'")
+    _check_data(data)
+    _emit(evaluate_run(run, data, threshold=threshold, write=True))
+
+
+@app.command()
+def tune(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
+         data: Path = typer.Option(Path("data/quick"), "--data"), trials: int = typer.Option(10, min=1),
+         storage: Optional[str] = typer.Option(None, help="Optuna storage URL (default sqlite in --out)."),
+         out: Optional[Path] = typer.Option(None, "--out"), study: Optional[str] = typer.Option(None)) -> None:
+    """Hyperparameter search with Optuna (SQLite storage by default; any storage URL accepted)."""
+    from .train import tune as run
+
+    _check_model(model)
+    _check_data(data)
+    _emit(run(model, data, trials, storage=storage, study_name=study, out_dir=out))
+
+
 def _atomic_write(path: Path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
