@@ -17,10 +17,12 @@ handover move.  The
 * ``obstacle``: an obstacle is moved away first (to the table or a pad), then a tower or a
   rearrangement follows.
 
-Robot choice (calibrates the feasible/infeasible mix, see the dataset card): with probability
-``NEAR_ROBOT_P`` the robot whose base is nearest to the object's nominal location picks it (and,
-in a handover move, the robot nearest to the target support receives it), otherwise a uniformly
-random robot acts.  Nominal locations are tracked symbolically: start position, pad / support
+Robot and target choice (calibrates the feasible/infeasible mix, see the dataset card): with
+probability ``NEAR_ROBOT_P`` the robot whose base is nearest to the object's nominal location
+picks it (and, in a handover move, the robot nearest to the target support receives it),
+otherwise a uniformly random robot acts; in a direct move, with probability ``NEAR_ROBOT_P`` a
+support farther than ``TARGET_REACH`` from the acting robot's base is replaced by a random one
+within it (a tower then restarts on it), when one exists.  Nominal locations are tracked symbolically: start position, pad / support
 object position after a place, the midpoint of the two robots after a handover.  Reachability
 itself is decided by the NLP.  Every generated sequence is validated with :func:`fnlp_bench.actions.simulate`.
 """
@@ -34,7 +36,8 @@ from .errors import UserError
 from .scene import Scene
 
 GOAL_TYPES = ("tower", "rearrange", "obstacle")
-NEAR_ROBOT_P = 0.75
+NEAR_ROBOT_P = 0.9
+TARGET_REACH = 0.75  #: m, horizontal base-to-support distance counted as "within reach" when choosing a place target
 LONE_PICK_P = 0.5
 
 
@@ -117,6 +120,19 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
                 cands = [t for t in tables] + [b for b in blocks if b != o and _clear(state, b)]
                 s = cands[rng.integers(len(cands))]
         r = choose(loc[o])
+        if n == 2 and rng.random() < NEAR_ROBOT_P:
+            # keep the placement within the acting robot's reach when the symbolic goal allows it
+            def reachable(x: str) -> bool:
+                xy = loc_of(x)
+                return xy is None or float(np.linalg.norm(xy - base_xy[r])) <= TARGET_REACH
+
+            if not reachable(s):
+                alts = [t for t in tables if reachable(t)]
+                alts += [b for b in blocks if b != o and _clear(state, b) and reachable(b)]
+                if alts:
+                    s = alts[rng.integers(len(alts))]
+                    if goal in ("tower", "obstacle"):
+                        tower_top = o
         move = [Action("pick", r, o)]
         if n == 1:
             pass

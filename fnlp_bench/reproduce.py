@@ -1,0 +1,83 @@
+"""``fnlp-bench reproduce``: generate → train the three baselines over seeds → evaluate → Table III → report.
+
+Every step skips work already done, so an interrupted run resumes where it stopped:
+
+* the dataset is generated (or completed) in ``<root>/data/<preset>`` (resumable by shards);
+* each (model, seed) trains into ``<root>/runs/<preset>/<model>-seed<k>`` unless its
+  ``model.pt`` exists, then is evaluated unless its ``evaluation.json`` exists, and its leaderboard
+  record is written;
+* Table III (conflict extraction race) runs with the first GNN seed unless
+  ``<leaderboard>/table3.json`` exists;
+* the report (tables and figures) is rebuilt from the leaderboard records.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from .presets import get_preset
+
+MODELS = ("gnn", "mlp", "mlp-seq")
+#: seeds and Table-III sizes per preset family
+PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},
+        "quick": {"seeds": 3, "table3": 3, "epochs": 100},
+        "paper": {"seeds": 5, "table3": 100, "epochs": 200}}
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds: int | None = None,
+              leaderboard: Path | None = None, table3_n: int | None = None) -> dict:
+    from .evaluate import evaluate_run
+    from .generate import generate
+    from .report import build_tables, leaderboard_record, report, write_record
+    from .table3 import run_table3
+    from .train import TrainConfig, train
+
+    preset = get_preset(preset_name)
+    family = preset.name.split("-")[0]
+    plan = PLAN[family]
+    n_seeds = seeds or plan["seeds"]
+    data = root / "data" / preset.name
+    runs = root / "runs" / preset.name
+    board = leaderboard or (root / "leaderboard" / preset.name)
+    board.mkdir(parents=True, exist_ok=True)
+
+    if (data / "manifest.json").exists():
+        _log(f"[1/4] dataset {data}: complete, skipped")
+    else:
+        _log(f"[1/4] generating {preset.name} into {data}")
+        generate(preset.name, list(preset.splits), data, seed=0, workers=workers)
+
+    _log("[2/4] training and evaluating " + ", ".join(MODELS) + f" over {n_seeds} seeds")
+    for model in MODELS:
+        for s in range(n_seeds):
+            run = runs / f"{model}-seed{s}"
+            if not (run / "model.pt").exists():
+                _log(f"  train {model} seed {s}")
+                train(TrainConfig(model=model, seed=s, epochs=plan["epochs"]), data, run, progress=False)
+            ev_file = run / "evaluation.json"
+            if ev_file.exists():
+                ev = json.loads(ev_file.read_text())
+            else:
+                ev = evaluate_run(run, data, write=True)
+            write_record(leaderboard_record(run, data, ev), board)
+
+    t3 = board / "table3.json"
+    if t3.exists():
+        _log("[3/4] Table III: done, skipped")
+    else:
+        n = table3_n or plan["table3"]
+        _log(f"[3/4] Table III on {n} infeasible NLPs per split")
+        res = run_table3(runs / "gnn-seed0", data, [s for s in preset.splits], n)
+        tmp = t3.with_name(t3.name + ".tmp")
+        tmp.write_text(json.dumps(res, indent=1, sort_keys=True, default=float) + "\n")
+        tmp.replace(t3)
+
+    _log("[4/4] report")
+    out = report(board, data)
+    return {"preset": preset.name, "data": str(data), "runs": str(runs), "leaderboard": str(board), "report": out}

@@ -1,0 +1,144 @@
+"""Tests for fnlp_bench.report: leaderboard records, mean ± std tables, figures (synthetic inputs only)."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from fnlp_bench import storage
+from fnlp_bench.report import (
+    aggregate, build_tables, draw_nlp, leaderboard_record, load_records, plot_accuracy, report, write_record,
+)
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _fake_dataset(d):
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "manifest.json").write_text(json.dumps({
+        "schema_version": storage.SCHEMA_VERSION, "files": {}, "counts": {"train": 4, "blocks": 2},
+        "config": {"preset": {"name": "fake-v1"}, "seed": 3, "fnlp_bench_version": "0.1.0", "schema_version": 1},
+    }))
+    return d
+
+
+def _fake_run(d, model, seed):
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "config.json").write_text(json.dumps({"model": model, "seed": seed, "hidden": 8}))
+    (d / "metrics.json").write_text(json.dumps({"params": 1234, "train_time_s": 5.5, "epochs_run": 3,
+                                                "best_epoch": 2, "model": model}))
+    return d
+
+
+def _evaluation(af, ai, fo, mf):
+    return {s: {"n_nlps": 4, "split": s,
+                "table1": {"acc_feasible": af + k / 100, "acc_infeasible": ai, "n_feasible": 10},
+                "table2": {"found_over_total": fo, "minimal_over_found": mf, "n_true_mis": 3}}
+            for k, s in enumerate(("train", "blocks"))}
+
+
+@pytest.fixture()
+def board(tmp_path):
+    data = _fake_dataset(tmp_path / "data")
+    lb = tmp_path / "lb"
+    vals = {("gnn", 0): (0.90, 0.80, 0.5, 0.25), ("gnn", 1): (0.94, 0.70, 0.7, 0.75),
+            ("mlp", 0): (0.60, 0.50, 0.1, None)}
+    paths = []
+    for (model, seed), v in vals.items():
+        rec = leaderboard_record(_fake_run(tmp_path / f"{model}{seed}", model, seed), data, _evaluation(*v))
+        paths.append(write_record(rec, lb))
+    return lb, data, paths
+
+
+def test_record_fields_and_name(board):
+    lb, data, paths = board
+    sha = storage.sha256_file(data / "manifest.json")
+    assert paths[0].name == f"gnn-seed0-{sha[:8]}.json" and paths[0].parent == lb / "runs"
+    rec = json.loads(paths[0].read_text())
+    assert rec["model"] == "gnn" and rec["seed"] == 0 and rec["params"] == 1234 and rec["train_time_s"] == 5.5
+    assert rec["dataset"]["sha256"] == sha and rec["dataset"]["preset"] == "fake-v1" and rec["dataset"]["seed"] == 3
+    assert rec["dataset"]["version"] == "0.1.0"
+    assert rec["config"]["hidden"] == 8
+    assert rec["splits"]["train"]["table1"]["acc_feasible"] == pytest.approx(0.90)
+    assert rec["splits"]["blocks"]["table2"]["found_over_total"] == pytest.approx(0.5)
+    assert len(load_records(lb)) == 3
+
+
+def test_mean_std_ddof1(board):
+    lb, _, _ = board
+    rows = {(r["model"], r["split"], r["metric"]): r for r in aggregate(load_records(lb))}
+    r = rows[("gnn", "train", "acc_feasible")]
+    assert r["n"] == 2 and r["seeds"] == [0, 1]
+    assert r["mean"] == pytest.approx(0.92)
+    assert r["std"] == pytest.approx(np.std([0.90, 0.94], ddof=1)) == pytest.approx(0.0282842712)
+    assert rows[("gnn", "blocks", "minimal_over_found")]["std"] == pytest.approx(np.sqrt(0.125))
+    single = rows[("mlp", "train", "acc_infeasible")]
+    assert single["n"] == 1 and single["std"] is None and single["mean"] == pytest.approx(0.5)
+    assert rows[("mlp", "train", "minimal_over_found")]["n"] == 0  # None values are left out
+
+
+def test_tables_written(board, tmp_path):
+    lb, _, _ = board
+    out = tmp_path / "out"
+    paths = build_tables(lb, out)
+    assert set(paths) == {"table1.md", "table1.csv", "table2.md", "table2.csv"}
+    md = (out / "table1.md").read_text()
+    assert "92.0 ± 2.8" in md and "n=2" in md and "n=1" in md
+    assert "(94.7, 95.4)" in md  # the paper's GNN Train pair beside ours
+    assert "| MLP | ours | n=1 | (60.0, 50.0)" in md
+    with open(out / "table1.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    g = [r for r in rows if (r["model"], r["split"], r["metric"]) == ("gnn", "train", "acc_feasible")][0]
+    assert float(g["mean"]) == pytest.approx(0.92) and float(g["std"]) == pytest.approx(0.0282842712)
+    assert g["n"] == "2" and float(g["paper"]) == pytest.approx(0.947)
+    assert "(71.2, 54.1)" in (out / "table2.md").read_text()
+    assert "table3.md" not in paths
+
+
+def test_table3_from_json(board):
+    lb, _, _ = board
+    t3 = {"methods": ["GNN+g1", "Oracle"], "gnn_run_dir": "r", "data_dir": "d", "seed": 0,
+          "table3": {"train": {"GNN+g1": [1.0, 1.0], "Oracle": [0.5, 0.25]}},
+          "splits": {"train": {"n": 2, "methods": {"GNN+g1": {"calls": 10, "time_s": 2.0},
+                                                   "Oracle": {"calls": 5, "time_s": 0.5}}}}}
+    (lb / "table3.json").write_text(json.dumps(t3))
+    paths = build_tables(lb)
+    md = (lb / "table3.md").read_text()
+    assert paths["table3.md"] == str(lb / "table3.md")
+    assert "(0.50, 0.25)" in md and "(0.83, 0.97)" in md
+    with open(lb / "table3.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["method"], float(r["solved_norm"])) for r in rows] == [("GNN+g1", 1.0), ("Oracle", 0.5)]
+
+
+def test_accuracy_figure_and_report_without_data(board):
+    lb, _, _ = board
+    p = plot_accuracy(load_records(lb), lb / "figures" / "acc.png")
+    assert p.read_bytes()[:8] == PNG
+    paths = report(lb, data_dir=None)  # the records' data_dir has no splits: figures needing NLPs are skipped
+    assert (lb / "figures" / "accuracy.png").read_bytes()[:8] == PNG
+    assert {"table1.md", "table2.csv", "accuracy.png"} <= set(paths)
+
+
+def _toy_record():
+    # 2 keyframes, robot r0 and object b0: q, A, a per keyframe
+    names, kinds, ents, ts = [], [], [], []
+    for t in range(2):
+        for k, e in (("q", "r0"), ("A", "b0"), ("a", "b0")):
+            names.append(f"{k}[{e},{t}]"), kinds.append(k), ents.append(e), ts.append(t)
+    cons = {"type": ["Ref", "PoseDiff", "Kin", "PoseDiff", "Collision"],
+            "variables": [[0], [1, 2], [2, 5, 3], [4, 5, 3], [3, 4]]}
+    return {"nlp_id": "toy", "actions": ["pick r0 b0"], "variables": {"name": names, "kind": kinds, "entity": ents,
+                                                                      "t": ts},
+            "constraints": cons, "mis": [[2, 3, 5]]}
+
+
+def test_draw_nlp(tmp_path):
+    rec = _toy_record()
+    y_pred = np.array([0.9, 0.8, 0.1, 0.2, 0.7, 0.3])
+    p = draw_nlp(rec, tmp_path / "g.png", y_pred)
+    assert p.read_bytes()[:8] == PNG
+    assert draw_nlp(rec, tmp_path / "g2.png").read_bytes()[:8] == PNG  # without predictions

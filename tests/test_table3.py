@@ -1,0 +1,72 @@
+"""Table III (fnlp_bench.table3) and the dataset-backed parts of fnlp_bench.report on a generated tiny dataset."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from fnlp_bench.evaluate import evaluate_run
+from fnlp_bench.generate import generate
+from fnlp_bench.report import leaderboard_record, report, write_record
+from fnlp_bench.table3 import run_table3, write_table3
+from fnlp_bench.train import TrainConfig, train
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("t3")
+    data, run = root / "data", root / "gnn"
+    generate("tiny", ["train"], data, seed=0, workers=1)  # holds one infeasible NLP with seed 0
+    train(TrainConfig(model="gnn", epochs=2), data, run, progress=False)
+    return data, run
+
+
+@pytest.fixture(scope="module")
+def t3(tiny):
+    data, run = tiny
+    return run_table3(run, data, ["train"], n_per_split=1, seed=0, methods=["GNN+g1", "Oracle"])
+
+
+def test_table3_normalised_by_gnn_g1(t3):
+    assert t3["methods"] == ["GNN+g1", "Oracle"]
+    assert t3["splits"]["train"]["n"] == 1
+    assert t3["table3"]["train"]["GNN+g1"] == [1.0, 1.0]
+    assert t3["table3"]["all"]["GNN+g1"] == [1.0, 1.0]
+    raw = t3["splits"]["train"]["methods"]
+    s, t = t3["table3"]["train"]["Oracle"]
+    assert s == pytest.approx(raw["Oracle"]["calls"] / raw["GNN+g1"]["calls"])
+    assert t == pytest.approx(raw["Oracle"]["time_s"] / raw["GNN+g1"]["time_s"])
+
+
+def test_table3_per_nlp_values(t3):
+    rows = t3["per_nlp"]
+    assert [r["method"] for r in rows] == ["GNN+g1", "Oracle"]
+    for r in rows:
+        assert r["calls"] == r["calls_feasible"] + r["calls_infeasible"] + r["relaxed_calls"] > 0
+        assert r["wall_time_s"] > 0 and r["conflict"] and r["size"] == len(r["conflict"])
+    oracle = rows[1]
+    assert oracle["is_stored_mis"]  # started on a stored MIS: Solve + Reduce keeps it
+    assert oracle["calls"] == 1 + oracle["size"]  # 1 solve of the MIS + one per deletion (fresh cache)
+
+
+def test_table3_unknown_method(tiny):
+    with pytest.raises(ValueError, match="unknown Table III method"):
+        run_table3(tiny[1], tiny[0], ["train"], 1, methods=["GNN+x"])
+
+
+def test_report_with_dataset(tiny, t3, tmp_path):
+    data, run = tiny
+    lb = tmp_path / "lb"
+    write_record(leaderboard_record(run, data, evaluate_run(run, data, ["train"])), lb)
+    write_table3(t3, lb / "table3.json")
+    paths = report(lb, data)
+    for k in ("table1.md", "table2.md", "table3.md", "table3.csv"):
+        assert k in paths
+    for k in ("accuracy.png", "scene_train.png", "fig4_scenes.png", "fnlp_graph.png"):
+        assert open(paths[k], "rb").read(8) == PNG, k
+    assert "(1.00, 1.00)" in (lb / "table3.md").read_text()
+    rec = json.loads(next((lb / "runs").glob("gnn-seed0-*.json")).read_text())
+    assert rec["dataset"]["preset"] == "tiny-v1" and rec["params"] > 0
