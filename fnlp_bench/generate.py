@@ -161,6 +161,8 @@ def run_shard(out: str, preset_name: str, split: str, k: int, seed: int) -> dict
         records.append(rec)
         timings.append(tim)
     (outp / "shards").mkdir(parents=True, exist_ok=True)
+    # fault-injection hook for the crash tests: widen the window between labelling and writing
+    time.sleep(float(os.environ.get("FNLP_BENCH_TEST_SHARD_DELAY", "0")))
     files = write_shard(records, outp / "shards", shard_name(split, k))
     files = {Path(f).name: sha for f, sha in files.items()}
     info = {"split": split, "shard": k, "indices": [lo, hi], "files": files, "timings": timings,

@@ -475,11 +475,16 @@ def render_scenes(data_dir: Path | str, out_dir: Path | str, splits: Sequence[st
     return paths
 
 
-def _fig1(records: Sequence[Mapping], data_dir: Path, out: Path, split: str = "train") -> str | None:
-    """Fig. 1 for the first infeasible NLP of ``split`` with the first GNN run's predictions."""
+def _fig1(records: Sequence[Mapping], data_dir: Path, out: Path) -> str | None:
+    """Fig. 1 for the first infeasible NLP (with a stored MIS) of the first split that has one
+    (train, blocks, robots, actions), with the first GNN run's predictions."""
     from . import storage
 
-    rec = next((r for r in storage.iter_records(data_dir, split) if not r["feasible"] and r["mis"]), None)
+    rec = None
+    for split in _split_order(storage.splits(data_dir)):
+        rec = next((r for r in storage.iter_records(data_dir, split) if not r["feasible"] and len(r["mis"])), None)
+        if rec is not None:
+            break
     if rec is None:
         return None
     y_pred = None
@@ -490,7 +495,7 @@ def _fig1(records: Sequence[Mapping], data_dir: Path, out: Path, split: str = "t
 
         try:
             model, config = load_model(gnn[0]["run_dir"])
-            y_pred = predict(model, config, data_dir, split).get(rec["nlp_id"])
+            y_pred = predict(model, config, data_dir, rec["split"]).get(rec["nlp_id"])
         except Exception:  # noqa: BLE001 - a figure without predictions beats no figure
             y_pred = None
     return str(draw_nlp(rec, out / "fnlp_graph.png", y_pred))

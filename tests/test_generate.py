@@ -87,14 +87,16 @@ def test_kill_9_then_resume_gives_same_dataset(reference, tmp_path):
     out = tmp_path / "killed"
     cmd = [sys.executable, "-m", "fnlp_bench.cli", "generate", "--preset", "tiny", "--split", SPLIT,
            "--out", str(out), "--seed", "0", "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    # kill -9 while the first (slow) shard is being labelled
-    deadline = time.time() + 60
-    while time.time() < deadline and not (out / "config.json").exists():
+    env = dict(os.environ, FNLP_BENCH_TEST_SHARD_DELAY="3")
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    # kill -9 after the first shard is written, while the second one is in flight
+    deadline = time.time() + 120
+    while time.time() < deadline and shard_done(out, SPLIT, 0) is None:
         time.sleep(0.02)
-    time.sleep(1.0)
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert shard_done(out, SPLIT, 0) is not None
+    assert shard_done(out, SPLIT, 1) is None
     assert not (out / "manifest.json").exists()  # nothing looks complete
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -15,28 +15,45 @@ from fnlp_bench.train import TrainConfig, train
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+def _infeasible_split(data, split):
+    from fnlp_bench import storage
+
+    return any(not r["feasible"] and len(r["mis"]) for r in storage.iter_records(data, split))
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
+    """A tiny dataset with at least one labelled infeasible NLP, and a 2-epoch GNN on its train split.
+
+    The tiny preset's verdicts move with the generator's code, so splits (and then seeds) are
+    added until some split holds an infeasible NLP with a stored MIS (usually train or actions).
+    """
     root = tmp_path_factory.mktemp("t3")
-    data, run = root / "data", root / "gnn"
-    generate("tiny", ["train"], data, seed=0, workers=1)  # holds one infeasible NLP with seed 0
-    train(TrainConfig(model="gnn", epochs=2), data, run, progress=False)
-    return data, run
+    for seed in (0, 1, 2):
+        data = root / f"data{seed}"
+        for split in ("train", "actions", "blocks", "robots"):
+            generate("tiny", [split], data, seed=seed, workers=1)
+            if _infeasible_split(data, split):
+                run = root / f"gnn{seed}"
+                train(TrainConfig(model="gnn", epochs=2), data, run, progress=False)
+                return data, run, split
+    pytest.skip("no infeasible NLP in the tiny preset for seeds 0-2")
 
 
 @pytest.fixture(scope="module")
 def t3(tiny):
-    data, run = tiny
-    return run_table3(run, data, ["train"], n_per_split=1, seed=0, methods=["GNN+g1", "Oracle"])
+    data, run, split = tiny
+    return run_table3(run, data, [split], n_per_split=1, seed=0, methods=["GNN+g1", "Oracle"])
 
 
 def test_table3_normalised_by_gnn_g1(t3):
     assert t3["methods"] == ["GNN+g1", "Oracle"]
-    assert t3["splits"]["train"]["n"] == 1
-    assert t3["table3"]["train"]["GNN+g1"] == [1.0, 1.0]
+    (split,) = [s for s in t3["table3"] if s != "all"]
+    assert t3["splits"][split]["n"] == 1
+    assert t3["table3"][split]["GNN+g1"] == [1.0, 1.0]
     assert t3["table3"]["all"]["GNN+g1"] == [1.0, 1.0]
-    raw = t3["splits"]["train"]["methods"]
-    s, t = t3["table3"]["train"]["Oracle"]
+    raw = t3["splits"][split]["methods"]
+    s, t = t3["table3"][split]["Oracle"]
     assert s == pytest.approx(raw["Oracle"]["calls"] / raw["GNN+g1"]["calls"])
     assert t == pytest.approx(raw["Oracle"]["time_s"] / raw["GNN+g1"]["time_s"])
 
@@ -54,11 +71,11 @@ def test_table3_per_nlp_values(t3):
 
 def test_table3_unknown_method(tiny):
     with pytest.raises(ValueError, match="unknown Table III method"):
-        run_table3(tiny[1], tiny[0], ["train"], 1, methods=["GNN+x"])
+        run_table3(tiny[1], tiny[0], [tiny[2]], 1, methods=["GNN+x"])
 
 
 def test_report_with_dataset(tiny, t3, tmp_path):
-    data, run = tiny
+    data, run, split = tiny
     lb = tmp_path / "lb"
     write_record(leaderboard_record(run, data, evaluate_run(run, data, ["train"])), lb)
     write_table3(t3, lb / "table3.json")
