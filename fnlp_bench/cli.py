@@ -375,6 +375,50 @@ def tune(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
     _emit(run(model, data, trials, storage=storage, study_name=study, out_dir=out))
 
 
+@app.command()
+def report(leaderboard: Path = typer.Option(Path("leaderboard/quick-v1"), "--leaderboard",
+                                            help="Leaderboard folder (records in runs/, table3.json)."),
+           data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder for the figures.")) -> None:
+    """Write Tables I-III (Markdown + CSV, mean ± std over seeds) and the figures."""
+    from .report import report as run
+
+    if not leaderboard.exists():
+        raise UserError(f"{leaderboard}: no such leaderboard folder; run 'fnlp-bench reproduce' first")
+    _emit(run(leaderboard, data))
+
+
+@app.command()
+def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
+           data: Path = typer.Option(Path("data/quick"), "--data"),
+           n: int = typer.Option(3, "--n", min=1, help="Infeasible NLPs per split."),
+           out: Path = typer.Option(Path("leaderboard/table3.json"), "--out")) -> None:
+    """Table III: NLP solves and time to find one conflict, per method, normalised by GNN+g1."""
+    from .presets import SPLITS
+    from .table3 import run_table3, write_table3
+
+    if not (run / "model.pt").exists():
+        raise UserError(f"{run}: no model.pt; train a GNN first with 'fnlp-bench train --model gnn --out {run}'")
+    _check_data(data)
+    res = run_table3(run, data, list(SPLITS), n)
+    write_table3(res, out)
+    _emit({"out": str(out), "table3": res["table3"]})
+
+
+@app.command()
+def reproduce(preset: str = typer.Option("quick", help="tiny | quick | paper"),
+              root: Path = typer.Option(Path("."), "--root", help="Where data/, runs/, leaderboard/ go."),
+              workers: int = typer.Option(max(1, (os.cpu_count() or 1)), min=1),
+              seeds: Optional[int] = typer.Option(None, min=1, help="Training seeds per model (preset default)."),
+              table3_n: Optional[int] = typer.Option(None, min=1, help="Table III NLPs per split (preset default).")
+              ) -> None:
+    """generate → train GNN, MLP, MLP-SEQ over seeds → evaluate → Table III → report (skips finished work)."""
+    from .presets import get_preset
+    from .reproduce import reproduce as run
+
+    get_preset(preset)
+    _emit(run(preset, root=root, workers=workers, seeds=seeds, table3_n=table3_n))
+
+
 def _atomic_write(path: Path, text: str) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

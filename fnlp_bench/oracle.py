@@ -337,6 +337,29 @@ def _stats_dict(st: Stats) -> dict:
     }
 
 
+def _refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int
+                                  ) -> dict | None:
+    """A witness of ``G[m]`` found from the witness of some ``G[m - {v}]``, else None.
+
+    A local solver can miss the solution of ``G[m]`` from its default starts while every
+    one-smaller subgraph solves; the witness of ``G[m - {v}]`` (plus ``v``'s seed value) violates
+    only the constraints at ``v``, so a solve from it is cheap and usually decisive.  Each
+    ``G[m - {v}]`` is asked through the cache (its witness is the one certification uses).
+    """
+    order = sorted(m, key=nlp._index.__getitem__)
+    for v in order:
+        rest = frozenset(m - {v})
+        if not rest:
+            continue
+        ver = cached.verdict(rest)
+        if not ver.feasible or ver.witness is None:
+            return None  # not even minimal: leave it to certification
+        r = solve(nlp, order, restarts=1, seed=seed + 1, warm_start=dict(ver.witness), staged=False)
+        if r.feasible:
+            return r.witness
+    return None
+
+
 def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | None = None,
               budget_time_s: float | None = None, seed: int = 0, *, restarts: int = DEFAULT_RESTARTS,
               cached: CachedOracle | None = None) -> Labels:
@@ -367,6 +390,18 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
     dropped = 0
     kept = []
     for m in mis:
+        w = _refuted_by_neighbour_witness(nlp, cached, m, seed)
+        if w is not None:
+            dropped += 1
+            # the false conflict's witness may extend to the whole NLP
+            full = len(m) == n or solve(nlp, restarts=1, seed=seed + 2, warm_start=w, staged=False).feasible
+            if full:
+                st = cached.stats - before
+                st.wall_time_s = time.perf_counter() - t0
+                return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st, "recheck",
+                              res.stats, dropped_false_mis=dropped)
+            complete = False
+            continue
         if len(m) > LARGE_MIS:
             r = solve(nlp, sorted(m, key=nlp._index.__getitem__), restarts=RECHECK_FACTOR * restarts,
                       seed=seed + 7919)

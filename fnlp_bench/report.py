@@ -20,9 +20,8 @@ from __future__ import annotations
 import csv
 import datetime as _dt
 import json
-import math
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -239,7 +238,7 @@ def _write_metric_table(rows: Sequence[Mapping], table: str, out_dir: Path) -> t
 def _write_table3(t3: Mapping, out_dir: Path) -> tuple[Path, Path]:
     from .table3 import PAPER_TABLE3
 
-    splits = [s for s in t3["table3"]]
+    splits = _split_order(t3["table3"])  # paper order, the pooled "all" last (JSON keys may be sorted)
     methods = list(t3.get("methods") or next(iter(t3["table3"].values())).keys())
     csv_path, md_path = out_dir / "table3.csv", out_dir / "table3.md"
 

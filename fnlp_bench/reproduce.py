@@ -34,8 +34,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
               leaderboard: Path | None = None, table3_n: int | None = None) -> dict:
     from .evaluate import evaluate_run
     from .generate import generate
-    from .report import build_tables, leaderboard_record, report, write_record
-    from .table3 import run_table3
+    from .report import leaderboard_record, report, write_record
+    from .table3 import run_table3, write_table3
     from .train import TrainConfig, train
 
     preset = get_preset(preset_name)
@@ -73,10 +73,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     else:
         n = table3_n or plan["table3"]
         _log(f"[3/4] Table III on {n} infeasible NLPs per split")
-        res = run_table3(runs / "gnn-seed0", data, [s for s in preset.splits], n)
-        tmp = t3.with_name(t3.name + ".tmp")
-        tmp.write_text(json.dumps(res, indent=1, sort_keys=True, default=float) + "\n")
-        tmp.replace(t3)
+        res = run_table3(runs / "gnn-seed0", data, list(preset.splits), n)
+        write_table3(res, t3)
 
     _log("[4/4] report")
     out = report(board, data)

@@ -15,6 +15,10 @@ Per NLP and method it records
 * ``conflict`` (variable names), ``size`` and ``is_stored_mis`` (the returned set equals one of
   the NLP's stored MIS; with an incomplete labelling a False does not prove non-minimality).
 
+Oracle ("Solve + Reduce on a true MIS") starts from the NLP's smallest stored MIS.  Timings are
+wall-clock on whatever machine runs it: run it alone (one process per core at most) when the
+numbers matter.
+
 Table III = per split and method ``(sum calls / sum calls of GNN+g1, sum time / sum time of
 GNN+g1)``; the pseudo-split ``all`` pools every split.
 """
@@ -146,9 +150,10 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
                 raise RuntimeError(f"{rec['nlp_id']}: rebuilt NLP's variables differ from the stored ones")
             scores = np.asarray(preds[rec["nlp_id"]], dtype=float)
             stored = [frozenset(names[i] for i in m) for m in rec["mis"]]
+            start = min(stored, key=len)  # Oracle's start: the smallest stored MIS (first on ties)
             for m in rows:
-                r = _run_one(nlp, METHODS[m], scores, stored[0], seed, restarts)
-                r.update(split=split, nlp_id=rec["nlp_id"], method=m,
+                r = _run_one(nlp, METHODS[m], scores, start, seed, restarts)
+                r.update(split=split, nlp_id=rec["nlp_id"], method=m, n_variables=len(names),
                          size=None if r["conflict"] is None else len(r["conflict"]),
                          is_stored_mis=r["conflict"] is not None and frozenset(r["conflict"]) in stored,
                          labelling_complete=bool(rec.get("labelling", {}).get("complete", False)))

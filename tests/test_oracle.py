@@ -23,8 +23,8 @@ from fnlp_bench.oracle import (
 from fnlp_bench.scene import Object, Robot, Scene, Table
 from fnlp_bench.solve import solve
 
-#: Small infeasible Train instances (4-6 actions) whose labelling takes ~1 s.
-INFEASIBLE_SEEDS = (7, 25)
+#: Small infeasible Train instances (5 actions) with one 5-variable MIS each (labelling a few seconds).
+INFEASIBLE_SEEDS = (9, 11)
 #: A feasible one (4 actions).
 FEASIBLE_SEED = 2
 
@@ -69,7 +69,7 @@ def test_oracle_counts_and_verdicts(instances):
 
 def test_subsets_without_robot_and_relaxed_oracle_work(instances):
     # solve.py raises on subgraphs without robot sphere rows; the oracle works around it
-    nlp = instances[7]
+    nlp = instances[9]
     o = NLPOracle(nlp)
     no_q = [n for n in nlp.variable_names if nlp.variable(n).kind != "q"]
     assert o(no_q).feasible
@@ -78,7 +78,7 @@ def test_subsets_without_robot_and_relaxed_oracle_work(instances):
     assert relaxed(["q[r1,1]"]).feasible
 
 
-def test_witness_satisfies_agrees_with_solve(instances):
+def test_witness_satisfies_agrees_with_solve(instances, labels):
     rng = np.random.default_rng(0)
     nlp = instances[FEASIBLE_SEED]
     o = NLPOracle(nlp)
@@ -96,17 +96,18 @@ def test_witness_satisfies_agrees_with_solve(instances):
         missing = next(n for n in names if n not in direct.witness)
         assert not o.witness_satisfies(direct.witness, s + [missing])
     # infeasible side: a witness of "all but one variable of a MIS" fails on the MIS
-    nlp = instances[7]
+    nlp = instances[9]
     o = NLPOracle(nlp)
-    mis = ["a[b0,0]", "a[b0,1]", "q[r1,1]"]
+    mis = sorted(labels[9].mis[0], key=nlp._index.__getitem__)
+    last = mis[-1]
     assert not solve(nlp, mis).feasible
-    rest = [n for n in nlp.variable_names if n != "q[r1,1]"]
+    rest = [n for n in nlp.variable_names if n != last]
     w = o(rest)
     assert w.feasible
-    w2 = o(["q[r1,1]"], warm_start=None).witness
+    w2 = o([last], warm_start=None).witness
     merged = {**w.witness, **w2}  # holds every MIS variable, but cannot satisfy the MIS
     assert not o.witness_satisfies(merged, mis)
-    assert o.witness_satisfies(merged, mis[:2]) and o.witness_satisfies(merged, mis[2:])
+    assert o.witness_satisfies(merged, mis[:-1]) and o.witness_satisfies(merged, [last])
     assert not o.witness_satisfies(None, mis[:1]) and not o.witness_satisfies({}, mis[:1])
 
 
@@ -134,8 +135,8 @@ def test_single_mis_methods_certified(instances, labels, seed, method):
 
 
 def test_oracle_and_model_methods(instances, labels):
-    nlp = instances[25]
-    true_mis = labels[25].mis[0]
+    nlp = instances[11]
+    true_mis = labels[11].mis[0]
     cached = CachedOracle(NLPOracle(nlp))
     alg = make_algorithm("oracle", nlp, cached)
     assert alg.compute(nlp.variable_names, start=true_mis) == true_mis
@@ -152,7 +153,7 @@ def test_oracle_and_model_methods(instances, labels):
 
 
 def test_unknown_method_and_missing_scores(instances):
-    nlp = instances[25]
+    nlp = instances[11]
     cached = CachedOracle(NLPOracle(nlp))
     with pytest.raises(UserError, match="did you mean 'quickxplain'"):
         make_algorithm("quickxplian", nlp, cached)
@@ -194,7 +195,7 @@ def test_feasible_nlp_labels(instances):
 
 
 def test_budget_stops_enumeration(instances):
-    lab = label_nlp(instances[25], budget_calls=3)
+    lab = label_nlp(instances[11], budget_calls=3)
     assert lab.budget_hit and not lab.complete and lab.stopped_by == "budget_calls"
 
 
@@ -232,11 +233,11 @@ def test_out_of_reach_pick_has_the_derived_mis():
 def test_extract_report_json_ready(instances):
     import json
 
-    r = extract(instances[7], "expert")
+    r = extract(instances[9], "expert")
     json.dumps(r)
     assert r["method"] == "expert" and r["found_by"] and r["certified"] == [True]
     assert r["calls"]["total"] >= r["calls"]["feasible"] + r["calls"]["infeasible"]
-    r = extract(instances[7], "oracle")
+    r = extract(instances[9], "oracle")
     assert r["conflicts"] and r["certified"] == [True]
 
 

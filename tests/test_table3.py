@@ -25,29 +25,32 @@ def _infeasible_split(data, split):
 def tiny(tmp_path_factory):
     """A tiny dataset with at least one labelled infeasible NLP, and a 2-epoch GNN on its train split.
 
-    The tiny preset's verdicts move with the generator's code, so splits (and then seeds) are
-    added until some split holds an infeasible NLP with a stored MIS (usually train or actions).
+    The tiny preset's verdicts move with the generator's code, so a few seeds of the (fast,
+    small-NLP) train split are tried first (seed 4 held two small infeasible NLPs when this was
+    written), then the other splits of seed 0.
     """
     root = tmp_path_factory.mktemp("t3")
-    for seed in (0, 1, 2):
+    tries = [(seed, "train") for seed in (4, 1, 0, 5, 2)] + [(0, s) for s in ("actions", "blocks", "robots")]
+    for seed, split in tries:
         data = root / f"data{seed}"
-        for split in ("train", "actions", "blocks", "robots"):
-            generate("tiny", [split], data, seed=seed, workers=1)
-            if _infeasible_split(data, split):
-                run = root / f"gnn{seed}"
-                train(TrainConfig(model="gnn", epochs=2), data, run, progress=False)
-                return data, run, split
-    pytest.skip("no infeasible NLP in the tiny preset for seeds 0-2")
+        generate("tiny", [split], data, seed=seed, workers=1)
+        if _infeasible_split(data, split):
+            run = root / f"gnn{seed}"
+            if not (data / "train.h5").is_file():
+                generate("tiny", ["train"], data, seed=seed, workers=1)
+            train(TrainConfig(model="gnn", epochs=2), data, run, progress=False)
+            return data, run, split
+    pytest.skip("no infeasible NLP found in the tiny preset")
 
 
 @pytest.fixture(scope="module")
 def t3(tiny):
     data, run, split = tiny
-    return run_table3(run, data, [split], n_per_split=1, seed=0, methods=["GNN+g1", "Oracle"])
+    return run_table3(run, data, [split], n_per_split=1, seed=0, restarts=1)
 
 
 def test_table3_normalised_by_gnn_g1(t3):
-    assert t3["methods"] == ["GNN+g1", "Oracle"]
+    assert t3["methods"] == ["GNN+g1", "GNN+e", "Oracle", "Expert", "General 1", "General 2"]
     (split,) = [s for s in t3["table3"] if s != "all"]
     assert t3["splits"][split]["n"] == 1
     assert t3["table3"][split]["GNN+g1"] == [1.0, 1.0]
@@ -60,11 +63,11 @@ def test_table3_normalised_by_gnn_g1(t3):
 
 def test_table3_per_nlp_values(t3):
     rows = t3["per_nlp"]
-    assert [r["method"] for r in rows] == ["GNN+g1", "Oracle"]
+    assert [r["method"] for r in rows] == t3["methods"]
     for r in rows:
         assert r["calls"] == r["calls_feasible"] + r["calls_infeasible"] + r["relaxed_calls"] > 0
         assert r["wall_time_s"] > 0 and r["conflict"] and r["size"] == len(r["conflict"])
-    oracle = rows[1]
+    oracle = rows[2]
     assert oracle["is_stored_mis"]  # started on a stored MIS: Solve + Reduce keeps it
     assert oracle["calls"] == 1 + oracle["size"]  # 1 solve of the MIS + one per deletion (fresh cache)
 
