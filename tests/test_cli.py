@@ -1,0 +1,82 @@
+"""The command line: JSON output, exit code 2 with one-line errors for bad input, end-to-end runs."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+
+def run(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "fnlp_bench.cli", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=600)
+
+
+def assert_user_error(r: subprocess.CompletedProcess, fragment: str) -> None:
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("error:")]
+    assert len(lines) == 1 and fragment in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+    assert r.stdout == ""
+
+
+def test_solve_random_instance_prints_summary():
+    r = run("solve", "--seed", "3", "--actions-len", "4")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ("feasible", "max_violation", "n_variables", "n_constraints", "n_free_variables",
+                "solve_time_s", "restarts", "pybullet_check"):
+        assert key in out
+    assert out["n_variables"] == 5 * (2 + 5 * 2)  # 5 keyframes x (2 robots + A and a of 5 objects)
+    if out["feasible"]:
+        assert out["pybullet_check"]["ok"] is True
+        assert out["max_violation"] <= 1e-4
+
+
+def test_scene_files_round_trip_and_bad_files(tmp_path):
+    scene, acts = tmp_path / "s.json", tmp_path / "a.txt"
+    r = run("scene", "--seed", "1", "--out", str(scene), "--actions-out", str(acts), "--actions-len", "2")
+    assert r.returncode == 0, r.stderr
+    r = run("solve", "--scene", str(scene), "--actions", str(acts), "--no-check")
+    assert r.returncode == 0 and "feasible" in json.loads(r.stdout)
+
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"tables": [], "robots": [], "objects": [}')
+    assert_user_error(run("solve", "--scene", str(bad), "--actions", str(acts)), "bad.json")
+    wrong = tmp_path / "wrong.txt"
+    wrong.write_text("pick r0 b0\nplace r0 b1 table\n")
+    assert_user_error(run("solve", "--scene", str(scene), "--actions", str(wrong)), "step 2")
+    unknown = tmp_path / "unknown.txt"
+    unknown.write_text("pick r7 b0\n")
+    assert_user_error(run("solve", "--scene", str(scene), "--actions", str(unknown)), "r7")
+
+
+def test_unknown_names_exit_2(tmp_path):
+    assert_user_error(run("extract", "--method", "quickxplian"), "did you mean 'quickxplain'")
+    assert_user_error(run("generate", "--preset", "quik", "--out", str(tmp_path / "d")), "did you mean 'quick'")
+    assert_user_error(run("train", "--model", "gnnn", "--data", str(tmp_path)), "did you mean 'gnn'")
+    assert_user_error(run("evaluate", "--run", str(tmp_path / "none"), "--data", str(tmp_path)), "model.pt")
+    assert not (tmp_path / "d").exists() or not (tmp_path / "d" / "manifest.json").exists()
+
+
+def test_render_png(tmp_path):
+    out = tmp_path / "scene.png"
+    r = run("render", "--seed", "2", "--out", str(out), "--width", "160", "--height", "120")
+    assert r.returncode == 0, r.stderr
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert_user_error(run("render", "--seed", "2", "--out", str(tmp_path / "x.jpg")), ".png")
+
+
+@pytest.mark.slow
+def test_reproduce_tiny_end_to_end(tmp_path):
+    r = run("reproduce", "--preset", "tiny", "--root", str(tmp_path), "--workers", "2")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for name in ("table1.md", "table2.csv", "table3.md", "accuracy.png"):
+        assert Path(out["report"][name]).exists()
+    # a second run skips everything that is done
+    r2 = run("reproduce", "--preset", "tiny", "--root", str(tmp_path), "--workers", "2")
+    assert r2.returncode == 0 and "skipped" in r2.stderr
