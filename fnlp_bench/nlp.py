@@ -77,9 +77,16 @@ class RobotKin:
 
 
 def robot_kin(q: np.ndarray, base: np.ndarray) -> RobotKin:
-    p, R, Jp, Jw = rb.grasp_kinematics(q, base)
-    c, Jc = rb.sphere_centers(q, base)
+    p, R, Jp, Jw, c, Jc = rb.full_kinematics(q, base)
     return RobotKin(q, p[0], R[0], Jp[0], Jw[0], c[0], Jc[0])
+
+
+def robot_kins(qs: list[np.ndarray], bases: list[np.ndarray]) -> list[RobotKin]:
+    """:func:`robot_kin` for several configurations in one batched forward pass."""
+    if not qs:
+        return []
+    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.stack(qs), np.stack(bases))
+    return [RobotKin(q, p[i], R[i], Jp[i], Jw[i], c[i], Jc[i]) for i, q in enumerate(qs)]
 
 
 # ----------------------------------------------------------------------------------------------

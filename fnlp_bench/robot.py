@@ -355,7 +355,10 @@ def grasp_kinematics(
     * ``Jw`` (B, 3, 7): geometric angular-velocity Jacobian; column j is the world z-axis of joint j,
       so ``dR/dq_j = skew(Jw[:, :, j]) @ R``.
     """
-    f = _frames_ext(q, base)
+    return _grasp_from_frames(_frames_ext(q, base))
+
+
+def _grasp_from_frames(f: np.ndarray):
     g = f[:, GRASP_LINK_INDEX + 1]
     p = g[:, :3, 3].copy()
     r = g[:, :3, :3].copy()
@@ -437,7 +440,10 @@ def sphere_centers(
     (m/rad) w.r.t. the seven arm joints, or ``None`` when ``with_jacobian`` is False.
     Radii are ``PANDA_SPHERES.radius``.
     """
-    f = _frames_ext(q, base)
+    return _spheres_from_frames(_frames_ext(q, base), with_jacobian)
+
+
+def _spheres_from_frames(f: np.ndarray, with_jacobian: bool = True):
     b = f.shape[0]
     s = PANDA_SPHERES.num_spheres
     if b < 32:
@@ -454,3 +460,15 @@ def sphere_centers(
     j -= w
     j *= _SPHERE_MASK
     return centers, j
+
+
+def full_kinematics(q: np.ndarray, base: np.ndarray):
+    """Grasp kinematics and sphere centres from one forward pass (batched).
+
+    Returns ``(p, R, Jp, Jw, centers, Jc)`` as :func:`grasp_kinematics` and :func:`sphere_centers`;
+    ``base`` may be one (4, 4) transform or one per configuration (B, 4, 4).
+    """
+    f = _frames_ext(q, base)
+    p, r, jp, jw = _grasp_from_frames(f)
+    c, jc = _spheres_from_frames(f, True)
+    return p, r, jp, jw, c, jc

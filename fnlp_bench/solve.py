@@ -23,9 +23,10 @@ abandoned early when the violation stalls (not down by 10 % over ``STALL_WINDOW`
 Restarts: 0 = the NLP's seeds (or a given warm start); 1 = *staged*: the time prefixes
 ``t <= T`` of the subgraph are solved in turn (each with the full restart budget, unstaged),
 each warm-started from the previous one's witness, and the joint problem starts from the result;
-a prefix judged infeasible ends the solve with an infeasible verdict (monotonicity) (when the subgraph spans one keyframe: seeds with
-joint noise σ = 0.3 rad and random relative poses within their bounds); ≥ 2 = random joint
-angles within limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
+a prefix judged infeasible ends the solve with an infeasible verdict (monotonicity); when the
+subgraph spans one keyframe restart 1 is the seeds with joint noise σ = 0.3 rad and random relative
+poses within their bounds.  2, 3 = seeds with joint noise σ = 0.6 rad and random relative poses;
+≥ 4 = random joint angles within limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ from scipy.optimize import minimize
 
 from . import geometry as geo
 from . import robot as rb
-from .nlp import COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, robot_kin
+from .nlp import COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, robot_kins
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -218,6 +219,8 @@ class ReducedProblem:
             rep_map[r] = m
             self.maps[n] = m
         self.n_free = len(lower)
+        self._q_names = [n for n in self.subset if self.maps[n].kind == "q"]
+        self._q_bases = [nlp.bases[nlp.variable(n).entity] for n in self._q_names]
         self.lower = np.array(lower, dtype=float)
         self.upper = np.array(upper, dtype=float)
         self.kept = kept
@@ -348,8 +351,13 @@ class ReducedProblem:
                         D[np.nonzero(free)[0], m.idx[free]] = 1.0
                         self._dconst[name] = D
                     jacs[name] = D
-                if m.kind == "q":
-                    kins[name] = robot_kin(val, self.nlp.bases[self.nlp.variable(name).entity])
+        # all robot kinematics in one batched forward pass
+        qn = self._q_names
+        for name, k in zip(qn, robot_kins([vals[q] for q in qn], self._q_bases)):
+            kins[name] = k
+        for name in self._order:
+            m = self.maps[name]
+            if m.kind != "A-def":
                 continue
             c = m.define
             frame = c.params["frame"]
@@ -599,9 +607,10 @@ def _restart_x0(rp: ReducedProblem, k: int, base_values: dict[str, np.ndarray], 
         m = rp.maps[name]
         if m.kind == "q":
             is_q[m.idx[m.idx >= 0]] = True
-    if k == 1:
+    if k in (1, 2, 3):
+        # perturbed seeds: joint noise (0.3 rad, then 0.6 rad), relative poses uniform in bounds
         x = x.copy()
-        x[is_q] += rng.normal(0.0, 0.3, size=int(is_q.sum()))
+        x[is_q] += rng.normal(0.0, 0.3 if k == 1 else 0.6, size=int(is_q.sum()))
         x[~is_q] = rng.uniform(lo[~is_q], hi[~is_q])
     else:
         x = x.copy()
