@@ -444,7 +444,10 @@ def extract(nlp: FactoredNLP, method: str, max_mis: int = 10,
     ``conflicts`` (sorted variable names), ``certified`` (one flag per conflict; the
     certification cost is reported apart under ``certify_calls``), ``calls``
     (feasible / infeasible / cache_hits / witness_hits / total), ``solver_time_s``,
-    ``wall_time_s``; for ``enumerate`` also ``complete``, ``budget_hit``; for ``expert``
+    ``wall_time_s``, ``refuted_false_conflicts`` (1 when the conflict found solved from the
+    witness of a one-smaller subgraph, i.e. it was a solver miss and is not reported; ``feasible``
+    is then whether that witness extended to the whole NLP); for ``enumerate`` also ``complete``,
+    ``budget_hit``; for ``expert``
     ``found_by``, ``window`` and ``relaxed_calls`` (solves under the no-collision oracle,
     included in ``calls.total``).
     """
@@ -495,8 +498,19 @@ def extract(nlp: FactoredNLP, method: str, max_mis: int = 10,
     conflicts = [] if conflict is None else [conflict]
     before = cached.stats.copy()
     certified = [certify_mis(cached, c, require_witness=True) for c in conflicts]
+    # the same guard as label_nlp: a conflict that solves from a neighbour's witness was a solver miss
+    refuted = 0
+    feasible = conflict is None
+    if conflict is not None:
+        w = _refuted_by_neighbour_witness(nlp, cached, conflict, seed)
+        if w is not None:
+            refuted = 1
+            conflicts, certified = [], []
+            feasible = len(conflict) == len(names) or solve(nlp, restarts=1, seed=seed + 2, warm_start=w,
+                                                             staged=False).feasible
+    out["refuted_false_conflicts"] = refuted
     out.update({
-        "feasible": conflict is None,
+        "feasible": feasible,
         "conflicts": [sorted(c, key=nlp._index.__getitem__) for c in conflicts],
         "certified": certified,
         "calls": calls,
