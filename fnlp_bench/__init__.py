@@ -9,30 +9,34 @@ import sys
 __version__ = "0.1.0"
 
 
-def _import_pybullet_quietly() -> None:
-    """PyBullet's C code prints its build time to stdout on import; keep stdout clean for JSON."""
-    if "pybullet" in sys.modules:
-        return
+@contextlib.contextmanager
+def quiet_c_stdout():
+    """Silence C-level writes to stdout (file descriptor 1) inside the block.
+
+    PyBullet's C code prints its build time on import and ``argv[0]=`` on connect; the CLI's
+    stdout must stay clean JSON.  C buffers are flushed before stdout is restored.
+    """
     try:
         fd = sys.stdout.fileno()
     except (AttributeError, OSError, ValueError):
-        import pybullet  # noqa: F401
+        yield
         return
     sys.stdout.flush()
     saved = os.dup(fd)
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, fd)
-        import pybullet  # noqa: F401
-
+        yield
+    finally:
         with contextlib.suppress(Exception):
             import ctypes
 
             ctypes.CDLL(None).fflush(None)
-    finally:
         os.dup2(saved, fd)
         os.close(saved)
         os.close(devnull)
 
 
-_import_pybullet_quietly()
+if "pybullet" not in sys.modules:
+    with quiet_c_stdout():
+        import pybullet  # noqa: F401

@@ -389,6 +389,13 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
     complete = res.complete
     dropped = 0
     kept = []
+
+    def feasible_after_recheck() -> Labels:
+        st = cached.stats - before
+        st.wall_time_s = time.perf_counter() - t0
+        return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st, "recheck", res.stats,
+                      dropped_false_mis=dropped)
+
     for m in mis:
         w = _refuted_by_neighbour_witness(nlp, cached, m, seed)
         if w is not None:
@@ -396,10 +403,7 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
             # the false conflict's witness may extend to the whole NLP
             full = len(m) == n or solve(nlp, restarts=1, seed=seed + 2, warm_start=w, staged=False).feasible
             if full:
-                st = cached.stats - before
-                st.wall_time_s = time.perf_counter() - t0
-                return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st, "recheck",
-                              res.stats, dropped_false_mis=dropped)
+                return feasible_after_recheck()
             complete = False
             continue
         if len(m) > LARGE_MIS:
@@ -408,10 +412,7 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
             if r.feasible:
                 dropped += 1
                 if len(m) == n:  # the whole NLP was a solver miss: it is feasible
-                    st = cached.stats - before
-                    st.wall_time_s = time.perf_counter() - t0
-                    return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st, "recheck",
-                                  res.stats, dropped_false_mis=dropped)
+                    return feasible_after_recheck()
                 complete = False
                 continue
         kept.append(m)

@@ -9,10 +9,6 @@ robots are the Panda URDF with a fixed base and both finger joints at
 
 from __future__ import annotations
 
-import contextlib
-import os
-import sys
-
 import math
 import os
 from pathlib import Path
@@ -23,6 +19,7 @@ import pybullet
 import pybullet_data
 from pybullet_utils import bullet_client
 
+from fnlp_bench import quiet_c_stdout
 from fnlp_bench.errors import UserError
 from fnlp_bench.scene import Scene
 
@@ -69,36 +66,6 @@ DEFAULT_CAMERA: dict[str, Any] = {
 }
 
 
-def _c_fflush() -> None:
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).fflush(None)
-    except Exception:  # pragma: no cover - platform without libc symbols
-        pass
-
-
-@contextlib.contextmanager
-def _quiet_stdout():
-    """Silence C-level writes to stdout (file descriptor 1) for the duration of the block."""
-    try:
-        fd = sys.stdout.fileno()
-    except (AttributeError, OSError, ValueError):
-        yield
-        return
-    sys.stdout.flush()
-    saved = os.dup(fd)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    try:
-        os.dup2(devnull, fd)
-        yield
-    finally:
-        _c_fflush()
-        os.dup2(saved, fd)
-        os.close(saved)
-        os.close(devnull)
-
-
 def _quat_yaw(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
 
@@ -113,7 +80,7 @@ class BulletWorld:
 
     def __init__(self, scene: Scene) -> None:
         self.scene = scene
-        with _quiet_stdout():  # PyBullet prints "argv[0]=" on connect; keep stdout clean (JSON output)
+        with quiet_c_stdout():  # PyBullet prints "argv[0]=" on connect; keep stdout clean (JSON output)
             self.client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         self._closed = False
         self.body_ids: dict[str, int] = {}
