@@ -182,6 +182,25 @@ def _eval_box(c: Constraint, args):
     return np.array(rows), [np.array(J).reshape(len(rows), n)]
 
 
+def _box_violation(c: Constraint, x: np.ndarray) -> float:
+    """``max`` of :func:`_eval_box`'s rows (``|h|`` for the fixed components, else ``max(h, 0)``)."""
+    lo, hi = (np.asarray(b, dtype=float) for b in c.bounds())
+    x = np.asarray(x, dtype=float)
+    eq = lo == hi
+    worst = 0.0
+    if eq.any():
+        d = x[eq] - lo[eq]
+        ang = np.asarray(c.params.get("angular", [False] * len(lo)), dtype=bool)[eq]
+        if ang.any():
+            d = np.where(ang, geo.wrap(d), d)
+        worst = float(np.max(np.abs(d)))
+    ne = ~eq
+    if ne.any():
+        with np.errstate(invalid="ignore"):
+            worst = max(worst, float(np.max(np.maximum(x[ne] - hi[ne], lo[ne] - x[ne]))))
+    return worst
+
+
 def _eval_equal(c: Constraint, args):
     r, J1, J2 = geo.pose_residual(args[0], args[1])
     return r, [J1, J2]
@@ -287,6 +306,42 @@ def _eval_collision(c: Constraint, args):
         J2 = -u @ k2.Jc[pairs[i, 1]]
         return np.array([m - d[i]]), [-J1[None], -J2[None]]
     raise ValueError(f"unknown collision subtype {sub!r}")
+
+
+def batched_collision_violation(cons: Sequence[Constraint], values: dict, kins: dict
+                                ) -> tuple[float, list[Constraint]]:
+    """Max violation ``max(margin - d, 0)`` over the box-box and sphere-box ``Collision`` rows of
+    ``cons`` in one vectorised pass each, and the constraints it did not evaluate.
+
+    ``values``: variable name -> value (object poses), ``kins``: ``q`` name -> :class:`RobotKin`.
+    Same formulas as :func:`_eval_collision` (which the tests compare it against).
+    """
+    bb1, bbh1, bb2, bbh2 = [], [], [], []
+    sbc, sbm, sbb, sbh = [], [], [], []
+    rest = []
+    for c in cons:
+        if c.type == "Collision" and c.subtype in ("object-object", "object-table"):
+            bb1.append(values[c.variables[0]])
+            bbh1.append(c.params["half1"])
+            bb2.append(values[c.variables[1]] if c.subtype == "object-object" else c.params["box"])
+            bbh2.append(c.params["half2"])
+        elif c.type == "Collision" and c.subtype in ("robot-object", "robot-table"):
+            sbc.append(kins[c.variables[0]].centers)
+            sbm.append(c.params["mask"])
+            sbb.append(values[c.variables[1]] if c.subtype == "robot-object" else c.params["box"])
+            sbh.append(c.params["half"])
+        else:
+            rest.append(c)
+    worst = 0.0
+    if bb1:
+        g, _, _ = geo.box_box_gap_batch(np.asarray(bb1, dtype=float), np.asarray(bbh1, dtype=float),
+                                        np.asarray(bb2, dtype=float), np.asarray(bbh2, dtype=float))
+        worst = max(worst, float(np.max(COLLISION_MARGIN - g)))
+    if sbc:
+        d, _, _, _ = geo.sphere_box_min(np.asarray(sbc), _SPHERE_R, np.asarray(sbm, dtype=bool),
+                                        np.asarray(sbb, dtype=float), np.asarray(sbh, dtype=float))
+        worst = max(worst, float(np.max(COLLISION_MARGIN - d)))
+    return worst, rest
 
 
 _EVALUATORS = {
@@ -474,8 +529,39 @@ class FactoredNLP:
 
     def max_violation(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None,
                       exclude_types: Iterable[str] = ()) -> float:
-        v = self.violations(values, subset, exclude_types)
-        return max((x for _, x in v), default=0.0)
+        """``max`` over :meth:`violations` (0 for an empty subgraph), computed in batches.
+
+        Same constraints, same residual formulas; the box-box and sphere-box collision rows
+        are evaluated in one vectorised pass each (:func:`geometry.box_box_gap_batch`,
+        :func:`geometry.sphere_box_min`), the robot kinematics in one batched forward pass,
+        and no Jacobians are formed.  This is the acceptance test of every witness (and of
+        every cached-witness reuse), so it runs thousands of times per labelled NLP.
+        """
+        names = self.variable_names if subset is None else list(subset)
+        cons = self.constraints if subset is None else self.induced_constraints(names)
+        ex = set(exclude_types)
+        worst = 0.0
+        qn = sorted({u for c in cons if c.type not in ex for u in c.variables if u.startswith("q[")})
+        kins = dict(zip(qn, robot_kins([np.asarray(values[q], dtype=float) for q in qn],
+                                        [self.bases[self.variable(q).entity] for q in qn])))
+        batched, rest = batched_collision_violation([c for c in cons if c.type not in ex], values, kins)
+        worst = max(worst, batched)
+        for c in rest:
+            if c.type in ("Ref", "Grasp", "Pos"):  # the rows of _eval_box, without Jacobians
+                worst = max(worst, _box_violation(c, values[c.variables[0]]))
+                continue
+            args = [kins[u] if u.startswith("q[") else values[u] for u in c.variables]
+            h, _ = c.evaluate(args)
+            if c.n_eq:
+                worst = max(worst, float(np.max(np.abs(h[: c.n_eq]))))
+            if c.n_ineq:
+                worst = max(worst, float(np.max(h[c.n_eq:])))
+        for n in names:
+            if n in self.bounds:
+                lo, hi = self.bounds[n]
+                x = values[n]
+                worst = max(worst, float(np.max(lo - x)), float(np.max(x - hi)))
+        return worst
 
     # -- summary ------------------------------------------------------------------------------
     def summary(self) -> dict:

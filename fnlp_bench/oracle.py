@@ -54,8 +54,9 @@ DESCRIPTION
     ``model+e``      The same with reduce = expert (``gnn+e``).
 
 LABELS
-    :func:`label_nlp` enumerates up to ``max_mis`` MIS with MARCO + QuickXplain
-    (:func:`~fnlp_bench.conflicts.enumerate_mis`) and certifies each one with
+    :func:`label_nlp` enumerates up to ``max_mis`` MIS with MARCO
+    (:func:`~fnlp_bench.conflicts.enumerate_mis`), shrinking each seed by a time-window
+    search followed by QuickXplain (:func:`label_reducer`), and certifies each one with
     :func:`~fnlp_bench.conflicts.certify_mis` (``require_witness=True``): the MIS has an
     infeasible verdict and every one-variable-smaller subgraph a witness.  ``y[i] = 0`` iff
     variable ``i`` (in ``nlp.variables`` order) lies in some found MIS.  ``complete`` means
@@ -360,6 +361,20 @@ def _refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: fro
     return None
 
 
+def label_reducer(nlp: FactoredNLP):
+    """The shrink step of labelling: localise a time window, then QuickXplain inside it.
+
+    An :class:`~fnlp_bench.conflicts.Expert` with no relaxation: per connected component of
+    the seed, binary search for the smallest infeasible time prefix ``t <= T`` and then the
+    latest start ``T0`` keeping ``T0 <= t <= T`` infeasible, and QuickXplain on that window.
+    Every question is a subgraph of the seed, so the result is a MIS of the seed like plain
+    QuickXplain's -- but the QuickXplain questions are a few keyframes instead of the whole
+    sequence, which makes them several times cheaper to solve.
+    """
+    return lambda o: Expert(o, time_of=_time_of(nlp), relaxations=[], components=nlp.connected_components,
+                            reduce=QuickXplain, key=_var_key(nlp))
+
+
 def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | None = None,
               budget_time_s: float | None = None, seed: int = 0, *, restarts: int = DEFAULT_RESTARTS,
               cached: CachedOracle | None = None) -> Labels:
@@ -379,7 +394,7 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
         st = cached.stats - before
         st.wall_time_s = time.perf_counter() - t0
         return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st)
-    res = enumerate_mis(cached, names, max_mis=max_mis, reduce=QuickXplain, budget_calls=budget_calls,
+    res = enumerate_mis(cached, names, max_mis=max_mis, reduce=label_reducer(nlp), budget_calls=budget_calls,
                         budget_time_s=budget_time_s, key=_var_key(nlp))
     mis = sorted(res.mis, key=lambda m: sorted(nlp._index[v] for v in m))
     # Large conflicts are suspicious: a local solver misses solutions of big subgraphs more often

@@ -40,7 +40,7 @@ from scipy.optimize import minimize
 
 from . import geometry as geo
 from . import robot as rb
-from .nlp import COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, robot_kins
+from .nlp import COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation, robot_kins
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -390,7 +390,9 @@ class ReducedProblem:
         if not self._const_rows:
             return None
         vals, _, kins = self.values(np.zeros(self.n_free), with_jac=False)
-        for c in self._const_rows:
+        worst, rest = batched_collision_violation(self._const_rows, vals, kins)
+        # the batched collision rows are named only when violated (re-evaluated one by one)
+        for c in (self._const_rows if worst > tol else rest):
             h, _ = c.evaluate(self._args(c, vals, kins))
             if c.type == "PoseDiff":
                 h = h[4:]

@@ -469,3 +469,24 @@ def test_unknown_names_raise_user_error():
     nlp = instance(0, 4)
     with pytest.raises(UserError, match="unknown variable"):
         nlp.variable("q[r7,0]")
+
+
+@pytest.mark.parametrize("seed", [0, 5, 11])
+def test_batched_max_violation_equals_per_constraint_reference(seed):
+    """``max_violation`` (batched collision rows, no Jacobians) equals the max over
+    ``violations`` (each constraint evaluated on its own) at feasible-ish and perturbed
+    points, on the whole graph, on random subgraphs and with a constraint type excluded."""
+    nlp = instance(seed, 6)
+    rng = np.random.default_rng(seed)
+    names = nlp.variable_names
+    checked = 0
+    for k in range(12):
+        scale = (0.0, 0.02, 0.2)[k % 3]
+        vals = {n: v + rng.normal(0.0, scale, size=v.shape) for n, v in nlp.seeds.items()}
+        sub = None if k < 3 else [n for n in names if rng.random() < 0.6]
+        ex = ("Collision",) if k % 4 == 3 else ()
+        ref = max((x for _, x in nlp.violations(vals, sub, ex)), default=0.0)
+        got = nlp.max_violation(vals, sub, ex)
+        assert got == pytest.approx(ref, rel=1e-12, abs=1e-12)
+        checked += ref > 1e-3
+    assert checked >= 4  # the perturbed points do violate something
