@@ -248,7 +248,7 @@ def _write_table3(t3: Mapping, out_dir: Path) -> tuple[Path, Path]:
     with open(csv_path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["split", "method", "solved_norm", "time_norm", "calls", "time_s", "n_nlps",
-                    "n_stored_mis", "paper_solved_norm", "paper_time_norm"])
+                    "n_stored_mis", "n_certified", "n_refuted", "paper_solved_norm", "paper_time_norm"])
         for s in splits:
             sm = t3.get("splits", {}).get(s, {})
             for m in methods:
@@ -257,6 +257,7 @@ def _write_table3(t3: Mapping, out_dir: Path) -> tuple[Path, Path]:
                 pv = PAPER_TABLE3.get(m, {}).get(s)
                 w.writerow([s, m, "" if v[0] is None else repr(v[0]), "" if v[1] is None else repr(v[1]),
                             raw.get("calls", ""), raw.get("time_s", ""), sm.get("n", ""), raw.get("n_stored_mis", ""),
+                            raw.get("n_certified", ""), raw.get("n_refuted", ""),
                             "" if pv is None else pv[0], "" if pv is None else pv[1]])
     header = ["method", "source"] + [SPLIT_TITLES.get(s, s) for s in splits]
     body = []
@@ -272,6 +273,13 @@ def _write_table3(t3: Mapping, out_dir: Path) -> tuple[Path, Path]:
             "extraction without the GNN's inference; one run per NLP and method, each with a fresh cache. "
             f"GNN run `{t3.get('gnn_run_dir')}`, data `{t3.get('data_dir')}`, oracle seed {t3.get('seed')}.", "",
             _markdown_table(header, body), ""]
+    pooled = t3.get("splits", {}).get("all", {}).get("methods", {})
+    if pooled and all("n_certified" in pooled.get(m, {}) for m in methods):
+        n_all = t3["splits"]["all"].get("n", "")
+        text += ["Conflicts returned that are certified MIS (checked after timing, fresh cache; refuted = "
+                 "solves from a one-smaller subgraph's witness, i.e. a solver miss), over all "
+                 f"{n_all} NLPs: " + ", ".join(f"{m} {pooled[m]['n_certified']}"
+                                               f" ({pooled[m]['n_refuted']} refuted)" for m in methods) + ".", ""]
     md_path.write_text("\n".join(text))
     return md_path, csv_path
 

@@ -13,7 +13,11 @@ Per NLP and method it records
 * ``wall_time_s``: wall time of the extraction (``compute``), **without** the model's inference
   (reported apart per split as ``inference_time_s``) and without any certification;
 * ``conflict`` (variable names), ``size`` and ``is_stored_mis`` (the returned set equals one of
-  the NLP's stored MIS; with an incomplete labelling a False does not prove non-minimality).
+  the NLP's stored MIS; with an incomplete labelling a False does not prove non-minimality);
+* ``certified`` (checked after the timed part, with a fresh cache: the conflict is infeasible,
+  every one-smaller subgraph has a witness, and it is not ``refuted``) and ``refuted`` (the
+  conflict solves from the witness of a one-smaller subgraph: a solver miss, the guard that
+  labelling applies).  Per split and method, ``n_certified`` / ``n_refuted`` count them.
 
 Oracle ("Solve + Reduce on a true MIS") starts from the NLP's smallest stored MIS.  Timings are
 wall-clock on whatever machine runs it: run it alone (one process per core at most) when the
@@ -67,8 +71,8 @@ def _infeasible_records(data_dir: Path, split: str, n: int) -> list[dict]:
 
 
 def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, restarts: int) -> dict:
-    from .conflicts import CachedOracle, Expert, Stats
-    from .oracle import NLPOracle, make_algorithm
+    from .conflicts import CachedOracle, Expert, Stats, certify_mis
+    from .oracle import NLPOracle, _refuted_by_neighbour_witness, make_algorithm
 
     cached = CachedOracle(NLPOracle(nlp, restarts=restarts, seed=seed))
     alg = make_algorithm(method, nlp, cached, scores=scores)
@@ -82,7 +86,16 @@ def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, rest
     experts = [a for a in (alg, getattr(alg, "reducer", None)) if isinstance(a, Expert)]
     for e in experts:
         relaxed += sum((s for s in e.relaxed_stats.values()), Stats()).calls
+    # outside the timed part, with a fresh cache: is the returned set a certified MIS, or a
+    # solver miss (it solves from the witness of a one-smaller subgraph, as label_nlp checks)?
+    certified = refuted = False
+    if conflict is not None:
+        check = CachedOracle(NLPOracle(nlp, restarts=restarts, seed=seed))
+        certified = certify_mis(check, conflict, require_witness=True)
+        refuted = _refuted_by_neighbour_witness(nlp, check, frozenset(conflict), seed) is not None
     return {
+        "certified": bool(certified and not refuted),
+        "refuted": bool(refuted),
         "calls": int(st.calls + relaxed),
         "calls_feasible": int(st.calls_feasible),
         "calls_infeasible": int(st.calls_infeasible),
@@ -171,6 +184,8 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
             out[m] = {"calls": int(sum(r["calls"] for r in its)),
                       "time_s": float(sum(r["wall_time_s"] for r in its)),
                       "n_stored_mis": int(sum(r["is_stored_mis"] for r in its)),
+                      "n_certified": int(sum(r["certified"] for r in its)),
+                      "n_refuted": int(sum(r["refuted"] for r in its)),
                       "n_none": int(sum(r["conflict"] is None for r in its))}
         base = out["GNN+g1"]
         for m in rows:

@@ -68,6 +68,10 @@ def test_table3_per_nlp_values(t3):
         assert r["calls"] == r["calls_feasible"] + r["calls_infeasible"] + r["relaxed_calls"] > 0
         assert r["wall_time_s"] > 0 and r["conflict"] and r["size"] == len(r["conflict"])
     oracle = rows[2]
+    # the Oracle keeps a stored (certified) MIS: it passes the post-hoc check and is not refuted
+    assert oracle["certified"] and not oracle["refuted"]
+    pooled = t3["splits"]["all"]["methods"]
+    assert pooled["Oracle"]["n_certified"] == 1 and pooled["Oracle"]["n_refuted"] == 0
     assert oracle["is_stored_mis"]  # started on a stored MIS: Solve + Reduce keeps it
     assert oracle["calls"] == 1 + oracle["size"]  # 1 solve of the MIS + one per deletion (fresh cache)
 
