@@ -376,7 +376,7 @@ def tune(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
 
 
 @app.command()
-def report(leaderboard: Path = typer.Option(Path("leaderboard/quick-v1"), "--leaderboard",
+def report(leaderboard: Path = typer.Option(Path("leaderboard/quick-v2"), "--leaderboard",
                                             help="Leaderboard folder (records in runs/, table3.json)."),
            data: Optional[Path] = typer.Option(None, "--data", help="Dataset folder for the figures.")) -> None:
     """Write Tables I-III (Markdown + CSV, mean ± std over seeds) and the figures."""

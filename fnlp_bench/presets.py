@@ -85,11 +85,14 @@ PRESETS: dict[str, Preset] = {
             note="for tests: the splits' counts of robots and objects, but sequences shortened to 2-5 actions"),
         Preset("quick-v1", _standard(48, 10), shard_size=6, budget_calls=250,
                note="an end-to-end laptop run in minutes"),
+        Preset("quick-v2", _standard(192, 32), shard_size=8, budget_calls=250,
+               note="an end-to-end laptop run in minutes (4x quick-v1's train split, 3.2x its test splits: "
+                    "affordable since labelling became ~3x faster)"),
         Preset("paper-v1", _standard(4800, 500), shard_size=16, budget_calls=800,
                note="paper scale: 4800 Train NLPs (as the paper), 500 per test split"),
     )
 }
-ALIASES = {"tiny": "tiny-v1", "quick": "quick-v1", "paper": "paper-v1"}
+ALIASES = {"tiny": "tiny-v1", "quick": "quick-v2", "paper": "paper-v1"}
 
 
 def get_preset(name: str) -> Preset:

@@ -22,7 +22,7 @@ from .presets import get_preset
 MODELS = ("gnn", "mlp", "mlp-seq")
 #: seeds and Table-III sizes per preset family
 PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},
-        "quick": {"seeds": 3, "table3": 3, "epochs": 100},
+        "quick": {"seeds": 3, "table3": 5, "epochs": 100},
         "paper": {"seeds": 5, "table3": 100, "epochs": 200}}
 
 

@@ -36,7 +36,7 @@ def test_registry_is_consistent():
     for name, p in PRESETS.items():
         assert p.name == name and set(p.splits) == set(SPLITS)
         assert 0 < p.n_val() < p.splits["train"].n
-    assert get_preset("quick").name == "quick-v1"
+    assert get_preset("quick").name == "quick-v2"
     assert get_preset("paper").splits["train"].n == 4800
     assert get_preset("paper").splits["actions"].length == (8, 10)
     assert get_preset("quick").splits["robots"].robots == 3

@@ -185,6 +185,21 @@ def test_labels_consistent(instances, labels, seed):
     assert d["mis"] == [sorted(m) for m in lab.mis] and len(d["y"]) == len(nlp.variables)
 
 
+@pytest.mark.parametrize("seed", INFEASIBLE_SEEDS)
+def test_windowed_shrink_finds_the_same_mis_as_plain_quickxplain(instances, labels, seed):
+    """Labelling shrinks MARCO seeds with a time-window search + QuickXplain
+    (``label_reducer``); on a complete enumeration it must give exactly the MIS that plain
+    QuickXplain shrinking gives (both are exact shrinks of the same seeds)."""
+    from fnlp_bench.conflicts import QuickXplain, enumerate_mis
+    from fnlp_bench.oracle import _var_key
+
+    nlp, lab = instances[seed], labels[seed]
+    plain = enumerate_mis(CachedOracle(NLPOracle(nlp)), nlp.variable_names, max_mis=10, reduce=QuickXplain,
+                          key=_var_key(nlp))
+    assert plain.complete and lab.complete
+    assert sorted(map(sorted, plain.mis)) == sorted(map(sorted, lab.mis))
+
+
 def test_feasible_nlp_labels(instances):
     nlp = instances[FEASIBLE_SEED]
     lab = label_nlp(nlp)
