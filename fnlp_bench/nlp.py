@@ -48,6 +48,14 @@ BASE_LINKS = (-1, 0, 1)  #: links resting on the robot's own table (excluded fro
 VARIABLE_CLASSES = ("robot", "rel_ref", "abs", "rel_grasp", "rel_table", "rel_object")
 #: one-hot class index + 11 geometry slots; see :func:`FactoredNLP.features`
 FEATURE_DIM = len(VARIABLE_CLASSES) + 11
+#: planar-geometry columns of z^0 per variable class (see :meth:`FactoredNLP.features`):
+#: class -> (column of the world x (y follows), column of cos yaw (sin follows)).  A rigid
+#: motion of the whole scene in the plane moves exactly these columns.
+FEATURE_SE2_COLUMNS = {
+    "robot": (len(VARIABLE_CLASSES) + 0, len(VARIABLE_CLASSES) + 3),
+    "rel_ref": (len(VARIABLE_CLASSES) + 0, len(VARIABLE_CLASSES) + 3),
+    "rel_table": (len(VARIABLE_CLASSES) + 3, len(VARIABLE_CLASSES) + 6),
+}
 CONSTRAINT_TYPES = ("Ref", "Grasp", "Pos", "Equal", "Kin", "PoseDiff", "Collision")
 
 

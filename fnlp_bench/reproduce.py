@@ -36,7 +36,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     from .generate import generate
     from .report import leaderboard_record, report, write_record
     from .table3 import run_table3, write_table3
-    from .train import TrainConfig, train
+    from .train import TrainConfig, default_augment, train
 
     preset = get_preset(preset_name)
     family = preset.name.split("-")[0]
@@ -59,7 +59,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
             run = runs / f"{model}-seed{s}"
             if not (run / "model.pt").exists():
                 _log(f"  train {model} seed {s}")
-                train(TrainConfig(model=model, seed=s, epochs=plan["epochs"]), data, run, progress=False)
+                train(TrainConfig(model=model, seed=s, epochs=plan["epochs"], augment=default_augment(model)), data,
+                      run, progress=False)
             ev_file = run / "evaluation.json"
             if ev_file.exists():
                 ev = json.loads(ev_file.read_text())

@@ -214,3 +214,49 @@ def collate_graphs(graphs: list[Graph], arity: Mapping[str, int] | None = None) 
         n_graphs=len(graphs),
         nlp_ids=[g.nlp_id for g in graphs],
     )
+
+
+
+def se2_transform(x: torch.Tensor, var_class: torch.Tensor, graph: torch.Tensor, theta: torch.Tensor,
+                  shift: torch.Tensor) -> torch.Tensor:
+    """``z^0`` rows ``x`` of scenes moved by planar rigid motions: graph ``g`` is rotated about the
+    world z axis by ``theta[g]`` (rad), then shifted by ``shift[g]`` (m, (n_graphs, 2)).
+
+    Moves exactly the columns of :data:`fnlp_bench.nlp.FEATURE_SE2_COLUMNS` (robot base, object
+    start pose, support-table pose): positions rotate and shift, ``(cos yaw, sin yaw)`` rotate.
+    ``graph[i]`` is the graph of row ``i``.  Returns a new tensor.
+    """
+    from .nlp import FEATURE_SE2_COLUMNS, VARIABLE_CLASSES
+
+    c, s = torch.cos(theta)[graph], torch.sin(theta)[graph]
+    d = shift[graph]
+    x = x.clone()
+    for cls, (pc, ac) in FEATURE_SE2_COLUMNS.items():
+        rows = var_class == VARIABLE_CLASSES.index(cls)
+        if not bool(rows.any()):
+            continue
+        cr, sr, dr = c[rows], s[rows], d[rows]
+        px, py = x[rows, pc], x[rows, pc + 1]
+        x[rows, pc] = cr * px - sr * py + dr[:, 0]
+        x[rows, pc + 1] = sr * px + cr * py + dr[:, 1]
+        ax, ay = x[rows, ac], x[rows, ac + 1]
+        x[rows, ac] = cr * ax - sr * ay
+        x[rows, ac + 1] = sr * ax + cr * ay
+    return x
+
+
+def se2_augment(batch: GraphBatch, generator: torch.Generator, max_shift: float = 0.5) -> GraphBatch:
+    """A copy of ``batch`` whose scenes are each moved by a random rigid motion of the plane.
+
+    Per graph: :func:`se2_transform` with ``theta ~ U(-pi, pi)`` and a shift
+    ``(dx, dy) ~ U(-max_shift, max_shift)^2`` (m).  Feasibility is invariant under a rigid
+    motion of the whole scene about the vertical (gravity is along z), so the labels stay
+    valid; training on moved scenes teaches the GNN relative rather than absolute geometry,
+    which is what a robot at an unseen base slot (+Robots) asks of it.
+    """
+    n = batch.n_graphs
+    theta = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * max_shift
+    x = se2_transform(batch.x, batch.var_class, batch.batch, theta, shift)
+    return GraphBatch(x, batch.y, batch.batch, batch.edges, batch.t, batch.var_class, batch.ptr, batch.feasible,
+                      batch.n_graphs, list(batch.nlp_ids))

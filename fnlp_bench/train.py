@@ -37,6 +37,7 @@ import torch.nn.functional as F
 
 from .errors import UserError
 from .models import EDGE_ARITY, MAX_ACTIONS, MLPBatch, MLPData, build_model, count_parameters
+from .torchdata import se2_augment
 
 __all__ = ["TrainConfig", "train", "tune", "load_model", "load_source", "forward", "split_train_val",
            "weighted_bce", "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME"]
@@ -82,6 +83,9 @@ class TrainConfig:
     """GNN: argument count per non-unary constraint type (fixed, so every split fits the model)."""
     grad_clip: float = 5.0
     """Gradient-norm clip (0 = none)."""
+    augment: str = "none"
+    """Training-time augmentation: ``none`` or ``se2`` (GNN only: each training scene moved by a random
+    rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`)."""
     device: str = "cpu"
     """torch device."""
 
@@ -95,6 +99,13 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+def default_augment(model: str) -> str:
+    """The augmentation ``fnlp-bench train`` and ``reproduce`` use: ``se2`` for the GNN, ``none`` for
+    the MLP baselines (not implemented there: their entity and scene encodings would have to move
+    too), which therefore train exactly as in the paper."""
+    return "se2" if str(model).lower() == "gnn" else "none"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -282,6 +293,12 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
     n1, n0 = int((ys >= 0.5).sum()), int((ys < 0.5).sum())
     w0 = float(config.infeasible_weight) if config.infeasible_weight is not None else (n1 / n0 if n0 else 1.0)
 
+    if config.augment not in ("none", "se2"):
+        raise UserError(f"unknown augmentation {config.augment!r}; use none or se2")
+    if config.augment == "se2" and config.model != "gnn":
+        raise UserError(f"augment=se2 is implemented for the gnn only, not {config.model}; use augment=none")
+    aug_gen = torch.Generator().manual_seed(config.seed)
+
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -295,7 +312,10 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
         perm = [tr_idx[i] for i in rng.permutation(len(tr_idx))]
         loss_sum, n_b = 0.0, 0
         for chunk in _batches(perm, config.batch_size):
-            b = _to(source.batch(chunk), config.device)
+            b = source.batch(chunk)
+            if config.augment == "se2":
+                b = se2_augment(b, aug_gen)
+            b = _to(b, config.device)
             loss = weighted_bce(forward(model, b), b.y, w0)
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -115,3 +115,34 @@ def test_bad_cache_file(tmp_path):
     p.write_bytes(b"garbage")
     with pytest.raises(UserError, match="not a readable"):
         FNLPDataset(p)
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_se2_transform_equals_features_of_the_moved_scene(seed):
+    """Moving z^0 with se2_transform equals building the NLP of the rigidly moved scene
+    (tables and robot bases rotated about the world z axis and shifted; objects ride on their
+    tables) and taking its features -- an independent reference for the column map."""
+    import dataclasses
+
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.scene import Scene, random_scene
+    from fnlp_bench.sequences import random_sequence
+    from fnlp_bench.torchdata import se2_transform
+
+    rng = np.random.default_rng(seed)
+    scene = random_scene(rng, n_robots=3)
+    acts = random_sequence(scene, 4, rng)
+    theta, dx, dy = 2.1 + seed, 0.3, -0.2
+    c, s = np.cos(theta), np.sin(theta)
+
+    def move(e):
+        return dataclasses.replace(e, x=c * e.x - s * e.y + dx, y=s * e.x + c * e.y + dy, yaw=e.yaw + theta)
+
+    moved = Scene(tuple(move(t) for t in scene.tables), tuple(move(r) for r in scene.robots), scene.objects)
+    a, b = build_nlp(scene, acts), build_nlp(moved, acts)
+    classes = torch.tensor([VARIABLE_CLASSES.index(v.cls) for v in a.variables])
+    got = se2_transform(torch.from_numpy(a.features()).double(), classes, torch.zeros(len(classes), dtype=torch.long),
+                        torch.tensor([theta], dtype=torch.float64), torch.tensor([[dx, dy]], dtype=torch.float64))
+    want = torch.from_numpy(b.features()).double()
+    assert torch.allclose(got, want, atol=1e-6)
+    assert not torch.allclose(got, torch.from_numpy(a.features()).double(), atol=1e-3)  # something moved

@@ -232,3 +232,17 @@ def test_evaluate_split_needs_every_prediction(data):
         assert res["table1"]["acc_infeasible"] == 1.0
     with pytest.raises(UserError, match="no prediction"):
         ev.evaluate_split(d, "actions", dict(list(perfect.items())[:1]))
+
+
+def test_se2_augmentation_is_seeded_changes_training_and_is_gnn_only(data, tmp_path):
+    d, _ = data
+    a = train(_fast("gnn", augment="se2"), d, tmp_path / "a", progress=False)
+    b = train(_fast("gnn", augment="se2"), d, tmp_path / "b", progress=False)
+    plain = train(_fast("gnn"), d, tmp_path / "p", progress=False)
+    assert _strip(a["history"]) == _strip(b["history"])  # deterministic under the seed
+    assert [h["train_loss"] for h in a["history"]] != [h["train_loss"] for h in plain["history"]]
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["augment"] == "se2"
+    with pytest.raises(UserError, match="gnn only"):
+        train(_fast("mlp", augment="se2"), d, tmp_path / "m", progress=False)
+    with pytest.raises(UserError, match="unknown augmentation"):
+        train(_fast("gnn", augment="mirror"), d, tmp_path / "x", progress=False)
