@@ -246,3 +246,14 @@ def test_se2_augmentation_is_seeded_changes_training_and_is_gnn_only(data, tmp_p
         train(_fast("mlp", augment="se2"), d, tmp_path / "m", progress=False)
     with pytest.raises(UserError, match="unknown augmentation"):
         train(_fast("gnn", augment="mirror"), d, tmp_path / "x", progress=False)
+
+
+@pytest.mark.parametrize("model", ["gnn", "mlp", "mlp-seq"])
+def test_baselines_json_is_the_default_config(model):
+    """baselines/<model>.json documents what `fnlp-bench train --model M` runs: keep it true."""
+    from pathlib import Path
+
+    from fnlp_bench.train import default_augment
+
+    doc = json.loads((Path(__file__).resolve().parents[1] / "baselines" / f"{model}.json").read_text())
+    assert doc == TrainConfig(model=model, augment=default_augment(model)).to_dict()
