@@ -377,14 +377,22 @@ def label_reducer(nlp: FactoredNLP):
 
 def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | None = None,
               budget_time_s: float | None = None, seed: int = 0, *, restarts: int = DEFAULT_RESTARTS,
-              cached: CachedOracle | None = None) -> Labels:
-    """Enumerate and certify up to ``max_mis`` MIS of ``nlp`` (MARCO + QuickXplain).
+              cached: CachedOracle | None = None, search_restarts: int | None = None) -> Labels:
+    """Enumerate and certify up to ``max_mis`` MIS of ``nlp`` (MARCO + windowed QuickXplain).
 
     Budgets bound the enumeration (solver calls / seconds); the full-NLP check and the
     certification of the MIS found run outside them.  ``seed``/``restarts`` go to
     :class:`NLPOracle`; ``cached`` lets the caller share a cache.
+
+    Restarts: the whole NLP's verdict uses ``restarts``; the enumeration's questions use
+    ``search_restarts`` (default ``restarts - 1``, at least 1: the last restart, a perturbed
+    seed, almost never turns a verdict) and every MIS found is re-solved with the full
+    ``restarts`` before it is kept -- so each labelled MIS has an infeasible verdict of the
+    same standard as the NLP's own, and a candidate that solves is dropped (counted in
+    ``dropped_false_mis``, ``complete`` becomes False).  A caller's ``cached`` is used as is.
     """
     t0 = time.perf_counter()
+    own = cached is None
     if cached is None:
         cached = CachedOracle(NLPOracle(nlp, restarts=restarts, seed=seed))
     before = cached.stats.copy()
@@ -394,8 +402,13 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
         st = cached.stats - before
         st.wall_time_s = time.perf_counter() - t0
         return Labels(True, [], np.ones(n, dtype=np.int8), [], True, False, st)
+    sr = max(1, restarts - 1) if search_restarts is None else int(search_restarts)
+    if own and sr < restarts:
+        cached.oracle.restarts = sr  # the cache keeps the whole NLP's full-restart verdict
     res = enumerate_mis(cached, names, max_mis=max_mis, reduce=label_reducer(nlp), budget_calls=budget_calls,
                         budget_time_s=budget_time_s, key=_var_key(nlp))
+    if own:
+        cached.oracle.restarts = restarts  # checks and certification at the full standard
     mis = sorted(res.mis, key=lambda m: sorted(nlp._index[v] for v in m))
     # Large conflicts are suspicious: a local solver misses solutions of big subgraphs more often
     # than of small ones, and a miss on a big feasible set then looks like a big "MIS" whose
@@ -421,6 +434,12 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
                 return feasible_after_recheck()
             complete = False
             continue
+        if own and sr < restarts and len(m) < n:  # the enumeration judged m with fewer restarts
+            r = solve(nlp, sorted(m, key=nlp._index.__getitem__), restarts=restarts, seed=seed)
+            if r.feasible:
+                dropped += 1
+                complete = False
+                continue
         if len(m) > LARGE_MIS:
             r = solve(nlp, sorted(m, key=nlp._index.__getitem__), restarts=RECHECK_FACTOR * restarts,
                       seed=seed + 7919)
