@@ -85,3 +85,31 @@ def bench_solve(n: int = 50, seed: int = 0, trust: bool = True, restarts: int = 
                   "share_turned_feasible_of_all_infeasible": (trust_flipped / len(infeasible)) if infeasible else None},
         "wall_time_s": time.perf_counter() - t_start,
     }
+
+
+def bench_infer(run_dir, data_dir, split: str = "train", repeats: int = 5, batch_size: int = 64,
+                threads: int = 1) -> dict:
+    """Batched inference throughput of a trained run on one split (NLPs per second).
+
+    The split is loaded once (an untimed warm-up pass also builds the batches' caches), then
+    :func:`fnlp_bench.evaluate.predict` -- batching, forward pass, sigmoid, per-NLP split of the
+    output -- is timed ``repeats`` times on ``threads`` torch threads; the median is reported.
+    """
+    import torch
+
+    from .evaluate import predict
+    from .train import load_model
+
+    torch.set_num_threads(int(threads))
+    model, config = load_model(run_dir)
+    n = len(predict(model, config, data_dir, split, batch_size=batch_size))
+    times = []
+    with torch.inference_mode():
+        for _ in range(int(repeats)):
+            t0 = time.perf_counter()
+            predict(model, config, data_dir, split, batch_size=batch_size)
+            times.append(time.perf_counter() - t0)
+    med = float(np.median(times))
+    return {"run": str(run_dir), "model": config.model, "split": split, "n_nlps": n, "batch_size": batch_size,
+            "threads": int(threads), "repeats": int(repeats), "median_s": med,
+            "nlps_per_s": n / med if med > 0 else None}

@@ -253,6 +253,18 @@ def bench_extract(n: int = typer.Option(50, "--n", min=1, help="Random infeasibl
     _emit(run(n=n, seed=seed, max_mis=max_mis))
 
 
+@bench_app.command("infer")
+def bench_infer(run: Path = typer.Option(..., "--run", help="Run folder written by fnlp-bench train."),
+                data: Path = typer.Option(Path("data/quick"), "--data", help="Dataset folder."),
+                split: str = typer.Option("train"), repeats: int = typer.Option(5, min=1),
+                batch_size: int = typer.Option(64, min=1), threads: int = typer.Option(1, min=1)) -> None:
+    """Batched inference throughput (NLPs/s, median of repeats) of a trained run on one split."""
+    from .benchmarks import bench_infer as go
+
+    _check_data(data)
+    _emit(go(run, data, split=split, repeats=repeats, batch_size=batch_size, threads=threads))
+
+
 @app.command()
 def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | quick | paper (or a versioned name)."),
              split: str = typer.Option("all", help="train | blocks | robots | actions | all"),
