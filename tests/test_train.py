@@ -257,3 +257,16 @@ def test_baselines_json_is_the_default_config(model):
 
     doc = json.loads((Path(__file__).resolve().parents[1] / "baselines" / f"{model}.json").read_text())
     assert doc == TrainConfig(model=model, augment=default_augment(model)).to_dict()
+
+
+def test_bench_infer_reports_throughput_shape(data, tmp_path):
+    """`fnlp-bench bench infer` (JSON shape only; timing is printed, never asserted)."""
+    from fnlp_bench.benchmarks import bench_infer
+
+    d, recs = data
+    train(_fast("gnn"), d, tmp_path / "g", progress=False)
+    b = bench_infer(tmp_path / "g", d, split="actions", repeats=2)
+    assert b["model"] == "gnn" and b["split"] == "actions" and b["repeats"] == 2
+    assert b["n_nlps"] == len(recs["actions"]) and b["nlps_per_s"] > 0
+    with pytest.raises(UserError, match="blocks.h5 not found"):
+        bench_infer(tmp_path / "g", d, split="blocks")
