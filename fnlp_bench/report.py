@@ -354,10 +354,15 @@ def plot_accuracy(records_or_rows: Sequence[Mapping], path: Path | str) -> Path:
     if models:
         axes[1].legend(loc="upper right", ncol=len(models), fontsize=8, frameon=False)
     fig.tight_layout()
+    return _save_figure(fig, path)
+
+
+def _save_figure(fig, path: Path | str, dpi: int = 120) -> Path:
+    """Write ``fig`` to ``path`` (parents created) and close it; returns the path."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
+    fig.savefig(p, dpi=dpi)
+    _plt().close(fig)
     return p
 
 
@@ -434,11 +439,7 @@ def draw_nlp(record: Mapping, path: Path | str, y_pred: Sequence[float] | None =
     acts = record.get("actions") or []
     ax.set_title(title or f"{record.get('nlp_id', '')}: " + "; ".join(acts), fontsize=9)
     fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    return _save_figure(fig, path)
 
 
 def render_scenes(data_dir: Path | str, out_dir: Path | str, splits: Sequence[str] = ("train", "blocks", "robots"),
@@ -475,10 +476,7 @@ def render_scenes(data_dir: Path | str, out_dir: Path | str, splits: Sequence[st
             ax.set_title(SPLIT_TITLES.get(k[len("scene_"):], k))
             ax.axis("off")
         fig.tight_layout()
-        p = out / "fig4_scenes.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths["fig4_scenes"] = str(p)
+        paths["fig4_scenes"] = str(_save_figure(fig, out / "fig4_scenes.png", dpi=110))
     return paths
 
 
