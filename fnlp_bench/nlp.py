@@ -548,12 +548,11 @@ class FactoredNLP:
         names = self.variable_names if subset is None else list(subset)
         cons = self.constraints if subset is None else self.induced_constraints(names)
         ex = set(exclude_types)
-        worst = 0.0
-        qn = sorted({u for c in cons if c.type not in ex for u in c.variables if u.startswith("q[")})
+        cons = [c for c in cons if c.type not in ex]
+        qn = sorted({u for c in cons for u in c.variables if u.startswith("q[")})
         kins = dict(zip(qn, robot_kins([np.asarray(values[q], dtype=float) for q in qn],
                                         [self.bases[self.variable(q).entity] for q in qn])))
-        batched, rest = batched_collision_violation([c for c in cons if c.type not in ex], values, kins)
-        worst = max(worst, batched)
+        worst, rest = batched_collision_violation(cons, values, kins)
         for c in rest:
             if c.type in ("Ref", "Grasp", "Pos"):  # the rows of _eval_box, without Jacobians
                 worst = max(worst, _box_violation(c, values[c.variables[0]]))

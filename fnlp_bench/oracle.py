@@ -107,6 +107,8 @@ __all__ = [
     "expert_relaxations",
     "Labels",
     "label_nlp",
+    "label_reducer",
+    "refuted_by_neighbour_witness",
     "extract",
     "bench_extract",
     "random_train_instance",
@@ -338,7 +340,7 @@ def _stats_dict(st: Stats) -> dict:
     }
 
 
-def _refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int
+def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int
                                   ) -> dict | None:
     """A witness of ``G[m]`` found from the witness of some ``G[m - {v}]``, else None.
 
@@ -425,7 +427,7 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
                       dropped_false_mis=dropped)
 
     for m in mis:
-        w = _refuted_by_neighbour_witness(nlp, cached, m, seed)
+        w = refuted_by_neighbour_witness(nlp, cached, m, seed)
         if w is not None:
             dropped += 1
             # the false conflict's witness may extend to the whole NLP
@@ -537,7 +539,7 @@ def extract(nlp: FactoredNLP, method: str, max_mis: int = 10,
     refuted = 0
     feasible = conflict is None
     if conflict is not None:
-        w = _refuted_by_neighbour_witness(nlp, cached, conflict, seed)
+        w = refuted_by_neighbour_witness(nlp, cached, conflict, seed)
         if w is not None:
             refuted = 1
             conflicts, certified = [], []

@@ -72,7 +72,7 @@ def _infeasible_records(data_dir: Path, split: str, n: int) -> list[dict]:
 
 def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, restarts: int) -> dict:
     from .conflicts import CachedOracle, Expert, Stats, certify_mis
-    from .oracle import NLPOracle, _refuted_by_neighbour_witness, make_algorithm
+    from .oracle import NLPOracle, refuted_by_neighbour_witness, make_algorithm
 
     cached = CachedOracle(NLPOracle(nlp, restarts=restarts, seed=seed))
     alg = make_algorithm(method, nlp, cached, scores=scores)
@@ -92,7 +92,7 @@ def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, rest
     if conflict is not None:
         check = CachedOracle(NLPOracle(nlp, restarts=restarts, seed=seed))
         certified = certify_mis(check, conflict, require_witness=True)
-        refuted = _refuted_by_neighbour_witness(nlp, check, frozenset(conflict), seed) is not None
+        refuted = refuted_by_neighbour_witness(nlp, check, frozenset(conflict), seed) is not None
     return {
         "certified": bool(certified and not refuted),
         "refuted": bool(refuted),

@@ -37,7 +37,6 @@ import torch.nn.functional as F
 
 from .errors import UserError
 from .models import EDGE_ARITY, MAX_ACTIONS, MLPBatch, MLPData, build_model, count_parameters
-from .torchdata import se2_augment
 
 __all__ = ["TrainConfig", "train", "tune", "load_model", "load_source", "forward", "split_train_val",
            "weighted_bce", "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME"]
@@ -298,6 +297,8 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
     if config.augment == "se2" and config.model != "gnn":
         raise UserError(f"augment=se2 is implemented for the gnn only, not {config.model}; use augment=none")
     aug_gen = torch.Generator().manual_seed(config.seed)
+    if config.augment == "se2":
+        from .torchdata import se2_augment
 
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
