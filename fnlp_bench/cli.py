@@ -272,6 +272,9 @@ def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | qu
              seed: int = typer.Option(0, help="Root seed of the dataset."),
              workers: int = typer.Option(max(1, (os.cpu_count() or 1)), min=1, help="Worker processes."),
              scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address, or 'local' for a LocalCluster."),
+             limit: Optional[int] = typer.Option(None, min=1, help="Only the first N NLPs of each split (whole "
+                                                 "shards): a prefix of the preset; rerun with a larger N or none "
+                                                 "to extend it."),
              progress: bool = typer.Option(True, help="Progress bar on stderr.")) -> None:
     """Generate (or resume) a labelled dataset: Parquet shards, HDF5 training caches, manifest."""
     from .generate import generate as run
@@ -294,12 +297,12 @@ def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | qu
             bar.n = done
             bar.refresh()
     try:
-        man = run(p.name, splits, out, seed=seed, workers=workers, scheduler=scheduler, progress=cb)
+        man = run(p.name, splits, out, seed=seed, workers=workers, scheduler=scheduler, progress=cb, limit=limit)
     finally:
         if bar is not None:
             bar.close()
     _emit({"out": str(out), "preset": p.name, "seed": seed, "counts": man["counts"],
-           "statistics": man["statistics"]})
+           **({"partial": man["partial"]} if "partial" in man else {}), "statistics": man["statistics"]})
 
 
 @app.command()
@@ -310,6 +313,7 @@ def info(data: Path = typer.Argument(..., help="Dataset folder.")) -> None:
     man = load_manifest(data)
     _emit({"dataset": str(data), "preset": man["config"]["preset"]["name"], "seed": man["config"]["seed"],
            "schema_version": man["schema_version"], "counts": man["counts"],
+           **({"partial": man["partial"]} if "partial" in man else {}),
            "statistics": dataset_statistics(data, splits=sorted(man["counts"]))})
 
 

@@ -435,14 +435,15 @@ def _write_text_atomic(path: Path, text: str) -> None:
 
 
 def write_manifest(out_dir: Path | str, config: Mapping, files: Mapping[str, str], counts: Mapping,
-                   statistics: Mapping) -> dict:
+                   statistics: Mapping, partial: Mapping | None = None) -> dict:
     """Write ``out_dir/manifest.json`` atomically (sorted keys, 2-space indent); return the manifest.
 
     The returned dict is what :func:`load_manifest` reads back (JSON types: lists, not tuples).
 
     ``files`` maps paths relative to ``out_dir`` (POSIX separators) to their sha256; the other
     arguments must be JSON-serialisable (numpy scalars are converted).  Also records
-    ``schema_version`` and :func:`writer_versions`.
+    ``schema_version`` and :func:`writer_versions`.  ``partial`` (split -> ``{"nlps", "of"}``) marks
+    splits generated with ``--limit`` (a prefix of the preset); it is omitted when complete.
     """
     out = Path(out_dir)
     for f in files:
@@ -457,6 +458,8 @@ def write_manifest(out_dir: Path | str, config: Mapping, files: Mapping[str, str
         "statistics": statistics,
         "writer": writer_versions(),
     }
+    if partial:
+        doc["partial"] = dict(partial)
     text = json.dumps(doc, sort_keys=True, indent=2, allow_nan=False, default=_json_default) + "\n"
     _write_text_atomic(out / MANIFEST_NAME, text)
     return json.loads(text)
