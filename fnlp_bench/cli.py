@@ -429,14 +429,16 @@ def reproduce(preset: str = typer.Option("quick", help="tiny | quick | paper"),
               root: Path = typer.Option(Path("."), "--root", help="Where data/, runs/, leaderboard/ go."),
               workers: int = typer.Option(max(1, (os.cpu_count() or 1)), min=1),
               seeds: Optional[int] = typer.Option(None, min=1, help="Training seeds per model (preset default)."),
-              table3_n: Optional[int] = typer.Option(None, min=1, help="Table III NLPs per split (preset default).")
+              table3_n: Optional[int] = typer.Option(None, min=1, help="Table III NLPs per split (preset default)."),
+              limit: Optional[int] = typer.Option(None, min=1, help="Only the first N NLPs of each split (see "
+                                                  "generate --limit); folders get the suffix -first<N>.")
               ) -> None:
     """generate → train GNN, MLP, MLP-SEQ over seeds → evaluate → Table III → report (skips finished work)."""
     from .presets import get_preset
     from .reproduce import reproduce as run
 
     get_preset(preset)
-    _emit(run(preset, root=root, workers=workers, seeds=seeds, table3_n=table3_n))
+    _emit(run(preset, root=root, workers=workers, seeds=seeds, table3_n=table3_n, limit=limit))
 
 
 def _atomic_write(path: Path, text: str) -> None:

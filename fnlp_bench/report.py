@@ -67,6 +67,15 @@ def _read_json(path: Path) -> dict:
     return json.loads(Path(path).read_text()) if Path(path).is_file() else {}
 
 
+def _dataset_name(d: Mapping) -> str:
+    """The preset name, and for a ``generate --limit`` prefix its per-split NLP counts."""
+    name = str(d.get("preset"))
+    part = d.get("partial") or {}
+    if part:
+        name += " (prefix: " + ", ".join(f"{s} {v['nlps']} of {v['of']}" for s, v in sorted(part.items())) + ")"
+    return name
+
+
 def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Mapping) -> dict:
     """One JSON-ready leaderboard record of a trained run scored on a dataset.
 
@@ -101,6 +110,7 @@ def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Ma
             "schema_version": manifest.get("schema_version"),
             "sha256": storage.sha256_file(data_dir / "manifest.json"),
             "counts": manifest.get("counts", {}),
+            "partial": manifest.get("partial"),
         },
         "splits": splits,
         "params": metrics.get("params"),
@@ -155,7 +165,7 @@ def aggregate(records: Sequence[Mapping]) -> list[dict]:
     names: dict[str, str] = {}
     for r in records:
         sha = r["dataset"]["sha256"]
-        names[sha] = str(r["dataset"].get("preset"))
+        names[sha] = _dataset_name(r["dataset"])
         for split, ev in r.get("splits", {}).items():
             for table, metrics in TABLE_METRICS.items():
                 for m in metrics:

@@ -31,7 +31,12 @@ def _log(msg: str) -> None:
 
 
 def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds: int | None = None,
-              leaderboard: Path | None = None, table3_n: int | None = None) -> dict:
+              leaderboard: Path | None = None, table3_n: int | None = None, limit: int | None = None) -> dict:
+    """Run (or resume) the whole pipeline of a preset under ``root``.
+
+    ``limit`` runs it on the first ``limit`` NLPs of each split (``generate --limit``): folders are
+    then named ``<preset>-first<limit>`` so that its runs and tables never mix with the full preset's.
+    """
     from .evaluate import evaluate_run
     from .generate import generate
     from .report import leaderboard_record, report, write_record
@@ -42,16 +47,17 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     family = preset.name.split("-")[0]
     plan = PLAN[family]
     n_seeds = seeds or plan["seeds"]
-    data = root / "data" / preset.name
-    runs = root / "runs" / preset.name
-    board = leaderboard or (root / "leaderboard" / preset.name)
+    tag = preset.name if limit is None else f"{preset.name}-first{int(limit)}"
+    data = root / "data" / tag
+    runs = root / "runs" / tag
+    board = leaderboard or (root / "leaderboard" / tag)
     board.mkdir(parents=True, exist_ok=True)
 
     if (data / "manifest.json").exists():
         _log(f"[1/4] dataset {data}: complete, skipped")
     else:
         _log(f"[1/4] generating {preset.name} into {data}")
-        generate(preset.name, list(preset.splits), data, seed=0, workers=workers)
+        generate(preset.name, list(preset.splits), data, seed=0, workers=workers, limit=limit)
 
     _log("[2/4] training and evaluating " + ", ".join(MODELS) + f" over {n_seeds} seeds")
     for model in MODELS:

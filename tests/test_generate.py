@@ -118,6 +118,30 @@ def test_crash_between_shards_resumes_only_missing_work(reference, tmp_path):
     assert _data_shas(out) == _data_shas(reference)
 
 
+def test_limit_is_a_prefix_of_the_full_dataset_and_extends_in_place(reference, tmp_path):
+    out = tmp_path / "lim"
+    man = generate("tiny", [SPLIT], out, seed=0, workers=1, limit=2)  # rounded up to one shard of 3
+    assert man["counts"] == {SPLIT: 3}
+    assert man["partial"] == {SPLIT: {"nlps": 3, "of": 6}}
+    ref = _data_shas(reference)
+    shard0 = {f: h for f, h in _data_shas(out).items() if f.startswith("shards/train-00000")}
+    assert shard0 and all(ref[f] == h for f, h in shard0.items())  # same bytes as the full run's
+    from fnlp_bench.storage import iter_records
+
+    assert [r["nlp_id"] for r in iter_records(out, SPLIT)] == [f"train-{i:06d}" for i in range(3)]
+    # shards beyond a smaller limit would be read by every loader: refused, nothing rewritten
+    man = generate("tiny", [SPLIT], out, seed=0, workers=1)  # extend to the whole split
+    assert "partial" not in man and man["counts"] == {SPLIT: 6}
+    assert man["statistics"]["generation"]["nlps_labelled_this_run"] == 3
+    assert _data_shas(out) == ref
+    before = (out / "manifest.json").read_bytes()
+    with pytest.raises(UserError, match="beyond its first 3 NLPs"):
+        generate("tiny", [SPLIT], out, seed=0, workers=1, limit=3)
+    assert (out / "manifest.json").read_bytes() == before
+    with pytest.raises(UserError, match="at least 1"):
+        generate("tiny", [SPLIT], out, seed=0, workers=1, limit=0)
+
+
 def test_other_seed_other_data(reference, tmp_path):
     out = tmp_path / "s1"
     generate("tiny", [SPLIT], out, seed=1, workers=1)

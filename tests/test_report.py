@@ -142,3 +142,11 @@ def test_draw_nlp(tmp_path):
     p = draw_nlp(rec, tmp_path / "g.png", y_pred)
     assert p.read_bytes()[:8] == PNG
     assert draw_nlp(rec, tmp_path / "g2.png").read_bytes()[:8] == PNG  # without predictions
+
+
+def test_dataset_name_marks_a_limited_prefix():
+    from fnlp_bench.report import _dataset_name
+
+    assert _dataset_name({"preset": "paper-v1"}) == "paper-v1"
+    assert _dataset_name({"preset": "paper-v1", "partial": {"train": {"nlps": 1200, "of": 4800}}}) == \
+        "paper-v1 (prefix: train 1200 of 4800)"
