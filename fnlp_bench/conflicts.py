@@ -999,8 +999,12 @@ class ModelGuided(MISAlgorithm):
             for g in components(C), by mean score ascending (ties: size, canonical rank):
                 if infeasible(g): return reduce(g)
             delta <- delta * delta_r
-        for g in components(X) (same order): if infeasible(g): return reduce(g)
-        if feasible(X): return None ; return reduce(X)
+        for g in components(X) (same order): if infeasible(g): return fallback(g)
+        if feasible(X): return None ; return fallback(X)
+
+    ``fallback`` (``fallback_reduce``; default: ``reduce``) reduces the final round's
+    graphs, i.e. the case where no candidate subgraph of the model was infeasible and the
+    whole NLP must be reduced.  ``used_fallback`` tells whether the last ``compute`` got there.
 
     Rounds whose candidate set did not change are skipped (no new questions).
 
@@ -1024,6 +1028,7 @@ class ModelGuided(MISAlgorithm):
         delta_r: float = 1.2,
         max_rounds: int = 100,
         *,
+        fallback_reduce: ReduceSpec | None = None,
         default_score: float = 1.0,
         key: Callable[[Any], Any] | None = None,
     ) -> None:
@@ -1035,6 +1040,8 @@ class ModelGuided(MISAlgorithm):
         self.scores = scores
         self.components = components or _single_component
         self.reducer = _bind_reducer(reduce, self.oracle)
+        self.fallback = self.reducer if fallback_reduce is None else _bind_reducer(fallback_reduce, self.oracle)
+        self.used_fallback = False
         self.delta = float(delta)
         self.delta_r = float(delta_r)
         self.max_rounds = int(max_rounds)
@@ -1078,13 +1085,16 @@ class ModelGuided(MISAlgorithm):
         return m
 
     def _run(self, x: frozenset, check_full: bool) -> frozenset | None:
-        for _, groups in self._schedule(x):
+        self.used_fallback = False
+        for final, groups in self._schedule(x):
             for g in groups:
                 if not self.oracle.feasible(g):
-                    return self.reducer.shrink(g)
+                    self.used_fallback = final
+                    return (self.fallback if final else self.reducer).shrink(g)
         if check_full and self.oracle.feasible(x):
             return None
-        return self.reducer.shrink(x)
+        self.used_fallback = True
+        return self.fallback.shrink(x)
 
     def enumerate(  # type: ignore[override]
         self,
@@ -1109,7 +1119,7 @@ class ModelGuided(MISAlgorithm):
                         if any(m <= g for m in found):
                             continue
                         if not self.oracle.feasible(g):
-                            m = self.reducer.shrink(g)
+                            m = (self.fallback if final else self.reducer).shrink(g)
                             found.append(m)
                             yield m
                             if max_conflicts is not None and len(found) >= max_conflicts:

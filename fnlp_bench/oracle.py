@@ -49,9 +49,13 @@ DESCRIPTION
     ``oracle``       Solve + Reduce (deletion filter) started from a true MIS (the "perfect
                      model"); its ``compute(elements, start=mis)`` takes the start.
     ``model+g1``     Algorithm 1 (:class:`~fnlp_bench.conflicts.ModelGuided`) with per-variable
-                     scores (low = likely in a conflict), reduce = deletion filter
-                     (``model``, ``gnn``, ``gnn+g1``).
-    ``model+e``      The same with reduce = expert (``gnn+e``).
+                     scores (low = likely in a conflict), first threshold ``MODEL_DELTA0``,
+                     reduce = deletion filter on the model's candidates and QuickXplain on
+                     the whole NLP when no candidate was infeasible (``model``, ``gnn``,
+                     ``gnn+g1``).
+    ``model+e``      The same schedule with reduce = expert everywhere (``gnn+e``).
+    ``model+g1-paper``  Algorithm 1 as printed: first threshold 0.5, deletion filter
+                     everywhere, the whole NLP included (``gnn+g1-paper``).
 
 LABELS
     :func:`label_nlp` enumerates up to ``max_mis`` MIS with MARCO
@@ -115,7 +119,15 @@ __all__ = [
 ]
 
 #: Canonical method names accepted by :func:`make_algorithm` / :func:`extract`.
-METHODS: tuple[str, ...] = ("deletion", "quickxplain", "expert", "oracle", "model+g1", "model+e")
+METHODS: tuple[str, ...] = ("deletion", "quickxplain", "expert", "oracle", "model+g1", "model+e", "model+g1-paper")
+
+#: Algorithm 1's first threshold.  The paper starts at 0.5; ours starts lower because the
+#: class-weighted BCE leaves the variables of a conflict near 0 and the false positives between
+#: 0.02 and 0.5, so a low start finds a candidate close to the MIS first (chosen on the validation
+#: part of quick-v2's train split, see docs/metrics.md).  ``model+g1-paper`` keeps 0.5.
+MODEL_DELTA0 = 0.02
+MODEL_DELTA_R = 1.2  #: the paper's threshold growth factor
+PAPER_DELTA0 = 0.5
 _ALIASES: dict[str, str] = {
     "g1": "deletion",
     "general1": "deletion",
@@ -127,6 +139,7 @@ _ALIASES: dict[str, str] = {
     "gnn": "model+g1",
     "gnn+g1": "model+g1",
     "gnn+e": "model+e",
+    "gnn+g1-paper": "model+g1-paper",
 }
 
 
@@ -270,11 +283,18 @@ def make_algorithm(method: str, nlp: FactoredNLP, cached: CachedOracle,
     if scores is None:
         raise UserError(f"method {method!r} needs per-variable scores (scores=...)")
     sc = _scores_dict(nlp, scores)
+    if m == "model+g1-paper":  # Algorithm 1 as printed: delta0 = 0.5, Reduce = g1 everywhere
+        return ModelGuided(cached, sc, components=nlp.connected_components, reduce=DeletionFilter,
+                           delta=PAPER_DELTA0, delta_r=MODEL_DELTA_R, key=key)
     if m == "model+g1":
-        reduce: Any = DeletionFilter
-    else:
-        reduce = lambda o: _expert(nlp, o)  # noqa: E731
-    return ModelGuided(cached, sc, components=nlp.connected_components, reduce=reduce, key=key)
+        # g1 reduces the model's candidates; the whole NLP (the model gave no infeasible
+        # candidate) is reduced with QuickXplain, so a miss costs about one General 2 run
+        # instead of a deletion filter over every variable
+        return ModelGuided(cached, sc, components=nlp.connected_components, reduce=DeletionFilter,
+                           fallback_reduce=lambda o: QuickXplain(o, key=key),
+                           delta=MODEL_DELTA0, delta_r=MODEL_DELTA_R, key=key)
+    return ModelGuided(cached, sc, components=nlp.connected_components, reduce=lambda o: _expert(nlp, o),
+                       delta=MODEL_DELTA0, delta_r=MODEL_DELTA_R, key=key)
 
 
 def _scores_dict(nlp: FactoredNLP, scores) -> dict[str, float]:

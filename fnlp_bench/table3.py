@@ -41,6 +41,7 @@ __all__ = ["METHODS", "PAPER_TABLE3", "run_table3", "write_table3"]
 #: Table III row name -> :func:`fnlp_bench.oracle.make_algorithm` method.
 METHODS: dict[str, str] = {
     "GNN+g1": "model+g1",
+    "GNN+g1 (paper)": "model+g1-paper",
     "GNN+e": "model+e",
     "Oracle": "oracle",
     "Expert": "expert",

@@ -302,6 +302,30 @@ def test_model_guided_schedule_and_cost():
         ModelGuided(raw, scores, delta_r=1.0)
 
 
+def test_model_guided_fallback_reducer_only_for_the_whole_set():
+    # the MIS scored as feasible: no candidate is infeasible, the whole set is reduced by the
+    # fallback (QuickXplain: ~k log n questions instead of the deletion filter's n)
+    n = 64
+    mis = [frozenset({40, 41, 42})]
+    bad = {i: (0.95 if i in mis[0] else 0.1) for i in range(n)}
+    graph = path_plus_mis_graph(n, mis)
+    costs = {}
+    for name, fb in (("deletion", None), ("qx", QuickXplain)):
+        raw = SyntheticOracle(mis)
+        mg = ModelGuided(CachedOracle(raw, cache=False, witness_check=False), bad, components=graph,
+                         fallback_reduce=fb)
+        assert mg.compute(range(n)) == mis[0] and mg.used_fallback
+        costs[name] = raw.calls
+    assert costs["qx"] < costs["deletion"] / 2
+    # good scores: the candidate is reduced by the main reducer, the fallback is never asked
+    good = {i: (0.05 if i in mis[0] else 0.9) for i in range(n)}
+    raw = SyntheticOracle(mis)
+    mg = ModelGuided(CachedOracle(raw, cache=False, witness_check=False), good, components=graph,
+                     fallback_reduce=QuickXplain, delta=0.02)
+    assert mg.compute(range(n)) == mis[0] and not mg.used_fallback
+    assert raw.calls == 1 + 3 and mg.fallback.stats.queries == 0
+
+
 def test_model_guided_enumerate():
     rng, systems = random_systems(6, 60, n_range=(10, 40), n_mis=(2, 5), size=(1, 4))
     for n, mis in systems:

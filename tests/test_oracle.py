@@ -142,7 +142,7 @@ def test_oracle_and_model_methods(instances, labels):
     assert alg.compute(nlp.variable_names, start=true_mis) == true_mis
     assert alg.used_start and alg.stats.calls <= len(true_mis) + 1
     scores = {n: (0.1 if n in true_mis else 0.9) for n in nlp.variable_names}
-    for method in ("model+g1", "model+e", "gnn"):
+    for method in ("model+g1", "model+e", "gnn", "model+g1-paper"):
         cached = CachedOracle(NLPOracle(nlp))
         alg = make_algorithm(method, nlp, cached, scores=scores)
         assert alg.compute(nlp.variable_names) == true_mis
