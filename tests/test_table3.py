@@ -50,7 +50,7 @@ def t3(tiny):
 
 
 def test_table3_normalised_by_gnn_g1(t3):
-    assert t3["methods"] == ["GNN+g1", "GNN+e", "Oracle", "Expert", "General 1", "General 2"]
+    assert t3["methods"] == ["GNN+g1", "GNN+g1 (paper)", "GNN+e", "Oracle", "Expert", "General 1", "General 2"]
     (split,) = [s for s in t3["table3"] if s != "all"]
     assert t3["splits"][split]["n"] == 1
     assert t3["table3"][split]["GNN+g1"] == [1.0, 1.0]
@@ -67,7 +67,7 @@ def test_table3_per_nlp_values(t3):
     for r in rows:
         assert r["calls"] == r["calls_feasible"] + r["calls_infeasible"] + r["relaxed_calls"] > 0
         assert r["wall_time_s"] > 0 and r["conflict"] and r["size"] == len(r["conflict"])
-    oracle = rows[2]
+    oracle = next(r for r in rows if r["method"] == "Oracle")
     # the Oracle keeps a stored (certified) MIS: it passes the post-hoc check and is not refuted
     assert oracle["certified"] and not oracle["refuted"]
     pooled = t3["splits"]["all"]["methods"]
