@@ -411,7 +411,9 @@ def report(leaderboard: Path = typer.Option(Path("leaderboard/quick-v2"), "--lea
 def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
            data: Path = typer.Option(Path("data/quick"), "--data"),
            n: int = typer.Option(3, "--n", min=1, help="Infeasible NLPs per split."),
-           out: Path = typer.Option(Path("leaderboard/table3.json"), "--out")) -> None:
+           out: Path = typer.Option(Path("leaderboard/table3.json"), "--out"),
+           guard: bool = typer.Option(True, help="Every method re-checks its conflict from the one-smaller "
+                                      "subgraphs' witnesses and repairs a refuted one (timed).")) -> None:
     """Table III: NLP solves and time to find one conflict, per method, normalised by GNN+g1."""
     from .presets import SPLITS
     from .table3 import run_table3, write_table3
@@ -419,7 +421,7 @@ def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
     if not (run / "model.pt").exists():
         raise UserError(f"{run}: no model.pt; train a GNN first with 'fnlp-bench train --model gnn --out {run}'")
     _check_data(data)
-    res = run_table3(run, data, list(SPLITS), n)
+    res = run_table3(run, data, list(SPLITS), n, guard=guard)
     write_table3(res, out)
     _emit({"out": str(out), "table3": res["table3"]})
 

@@ -473,6 +473,20 @@ class CachedOracle:
         """The cached maximal known-feasible sets."""
         return [self._index.decode(self._feasible.row(i)) for i in range(len(self._feasible))]
 
+    def record_feasible(self, subset: Iterable, witness: Any = None) -> None:
+        """Record ``subset`` as feasible (with ``witness``), e.g. after a solve outside the cache.
+
+        Cached infeasible sets inside ``subset`` contradict it (they were local-solver misses)
+        and are dropped, so the cache stays consistent and monotone.
+        """
+        s = frozenset(subset)
+        if not s or not self._record:
+            return
+        q = self._index.mask(s)
+        if len(self._infeasible):
+            self._infeasible.remove(self._infeasible.rows_subset_of(q))
+        self._add_feasible(q, len(s), witness)
+
     def known_infeasible_sets(self) -> list[frozenset]:
         """The cached minimal known-infeasible sets."""
         return [self._index.decode(self._infeasible.row(i)) for i in range(len(self._infeasible))]

@@ -113,6 +113,7 @@ __all__ = [
     "label_nlp",
     "label_reducer",
     "refuted_by_neighbour_witness",
+    "NeighbourGuard",
     "extract",
     "bench_extract",
     "random_train_instance",
@@ -360,14 +361,15 @@ def _stats_dict(st: Stats) -> dict:
     }
 
 
-def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int
-                                  ) -> dict | None:
+def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int,
+                                  count: bool = False) -> dict | None:
     """A witness of ``G[m]`` found from the witness of some ``G[m - {v}]``, else None.
 
     A local solver can miss the solution of ``G[m]`` from its default starts while every
     one-smaller subgraph solves; the witness of ``G[m - {v}]`` (plus ``v``'s seed value) violates
     only the constraints at ``v``, so a solve from it is cheap and usually decisive.  Each
     ``G[m - {v}]`` is asked through the cache (its witness is the one certification uses).
+    ``count``: add the solves from witnesses to ``cached.stats`` (they bypass the cache).
     """
     order = sorted(m, key=nlp._index.__getitem__)
     for v in order:
@@ -378,9 +380,56 @@ def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: froz
         if not ver.feasible or ver.witness is None:
             return None  # not even minimal: leave it to certification
         r = solve(nlp, order, restarts=1, seed=seed + 1, warm_start=dict(ver.witness), staged=False)
+        if count:  # these solves bypass the cache: count them as its own calls
+            cached.stats.solver_time_s += r.solve_time_s
+            if r.feasible:
+                cached.stats.calls_feasible += 1
+            else:
+                cached.stats.calls_infeasible += 1
         if r.feasible:
             return r.witness
     return None
+
+
+class NeighbourGuard(MISAlgorithm):
+    """An extraction method with labelling's guard against local-solver misses.
+
+    After ``inner.compute`` returns a conflict ``M``, :func:`refuted_by_neighbour_witness` tries
+    to solve ``G[M]`` from the witness of each one-smaller subgraph.  If one succeeds, ``M`` was a
+    false infeasible verdict: it is recorded feasible in the cache (dropping the contradicted
+    infeasible entries) and ``inner`` runs again on the same cache, at most ``max_repairs`` times.
+    The guard's solves are counted as solver calls of the cache and its time is in ``stats``.
+    ``repairs`` tells how many conflicts were refuted during the last ``compute``.
+    """
+
+    def __init__(self, inner: MISAlgorithm, nlp: FactoredNLP, seed: int = 0, max_repairs: int = 3) -> None:
+        super().__init__(inner.oracle, key=inner.key)
+        self.inner = inner
+        self.nlp = nlp
+        self.seed = int(seed)
+        self.max_repairs = int(max_repairs)
+        self.repairs = 0
+
+    def __getattr__(self, name: str) -> Any:  # reducer, relaxed_stats, used_start, ... of inner
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
+
+    def compute(self, elements: Iterable, **kw: Any) -> frozenset | None:  # type: ignore[override]
+        with self._measure():
+            self.repairs = 0
+            m = self.inner.compute(elements, **kw)
+            while m is not None:
+                w = refuted_by_neighbour_witness(self.nlp, self.oracle, frozenset(m), self.seed, count=True)
+                if w is None or self.repairs >= self.max_repairs:
+                    break
+                self.repairs += 1
+                self.oracle.record_feasible(m, w)
+                m = self.inner.compute(elements, **kw)
+            return m
+
+    def _shrink(self, x: frozenset) -> frozenset:
+        return self.inner._shrink(x)
 
 
 def label_reducer(nlp: FactoredNLP):

@@ -281,15 +281,20 @@ def _write_table3(t3: Mapping, out_dir: Path) -> tuple[Path, Path]:
             f"Ours: sums over the first infeasible NLPs of each split (NLPs: {ns}); solved NLPs = solver "
             "calls (cache hits excluded, relaxed solves of the expert included), time = wall time of the "
             "extraction without the GNN's inference; one run per NLP and method, each with a fresh cache. "
-            f"GNN run `{t3.get('gnn_run_dir')}`, data `{t3.get('data_dir')}`, oracle seed {t3.get('seed')}.", "",
-            _markdown_table(header, body), ""]
+            f"GNN run `{t3.get('gnn_run_dir')}`, data `{t3.get('data_dir')}`, oracle seed {t3.get('seed')}."
+            + (" Every method runs with the neighbour-witness guard (its conflict is re-solved from the "
+               "one-smaller subgraphs' witnesses, a refuted one is repaired; those solves and their time "
+               "are counted)." if t3.get("guard") else ""),
+            "", _markdown_table(header, body), ""]
     pooled = t3.get("splits", {}).get("all", {}).get("methods", {})
     if pooled and all("n_certified" in pooled.get(m, {}) for m in methods):
         n_all = t3["splits"]["all"].get("n", "")
         text += ["Conflicts returned that are certified MIS (checked after timing, fresh cache; refuted = "
                  "solves from a one-smaller subgraph's witness, i.e. a solver miss), over all "
                  f"{n_all} NLPs: " + ", ".join(f"{m} {pooled[m]['n_certified']}"
-                                               f" ({pooled[m]['n_refuted']} refuted)" for m in methods) + ".", ""]
+                                               f" ({pooled[m]['n_refuted']} refuted"
+                                               + (f", {pooled[m]['n_repairs']} repaired" if "n_repairs" in pooled[m]
+                                                  and t3.get("guard") else "") + ")" for m in methods) + ".", ""]
     md_path.write_text("\n".join(text))
     return md_path, csv_path
 

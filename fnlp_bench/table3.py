@@ -71,12 +71,14 @@ def _infeasible_records(data_dir: Path, split: str, n: int) -> list[dict]:
     return out
 
 
-def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, restarts: int) -> dict:
+def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, restarts: int,
+             guard: bool = True) -> dict:
     from .conflicts import CachedOracle, Expert, Stats, certify_mis
-    from .oracle import NLPOracle, refuted_by_neighbour_witness, make_algorithm
+    from .oracle import NLPOracle, NeighbourGuard, refuted_by_neighbour_witness, make_algorithm
 
     cached = CachedOracle(NLPOracle(nlp, restarts=restarts, seed=seed))
-    alg = make_algorithm(method, nlp, cached, scores=scores)
+    inner = make_algorithm(method, nlp, cached, scores=scores)
+    alg = NeighbourGuard(inner, nlp, seed) if guard else inner
     names = nlp.variable_names
     if method == "oracle":
         conflict = alg.compute(names, start=start)  # type: ignore[call-arg]
@@ -84,7 +86,7 @@ def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, rest
         conflict = alg.compute(names)
     st = alg.stats
     relaxed = 0
-    experts = [a for a in (alg, getattr(alg, "reducer", None)) if isinstance(a, Expert)]
+    experts = [a for a in (inner, getattr(inner, "reducer", None)) if isinstance(a, Expert)]
     for e in experts:
         relaxed += sum((s for s in e.relaxed_stats.values()), Stats()).calls
     # outside the timed part, with a fresh cache: is the returned set a certified MIS, or a
@@ -104,13 +106,14 @@ def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, rest
         "cache_hits": int(st.cache_hits),
         "witness_hits": int(st.witness_hits),
         "wall_time_s": float(st.wall_time_s),
+        "repairs": int(alg.repairs) if guard else 0,
         "conflict": None if conflict is None else sorted(conflict, key=nlp._index.__getitem__),
     }
 
 
 def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
                n_per_split: int = 100, seed: int = 0, *, methods: Sequence[str] | None = None,
-               restarts: int | None = None, progress: bool = False) -> dict:
+               restarts: int | None = None, progress: bool = False, guard: bool = True) -> dict:
     """Table III on ``data_dir`` with the GNN of ``gnn_run_dir`` (see the module docstring).
 
     ``splits``: default every split of the dataset.  ``seed`` goes to every
@@ -166,7 +169,7 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
             stored = [frozenset(names[i] for i in m) for m in rec["mis"]]
             start = min(stored, key=len)  # Oracle's start: the smallest stored MIS (first on ties)
             for m in rows:
-                r = _run_one(nlp, METHODS[m], scores, start, seed, restarts)
+                r = _run_one(nlp, METHODS[m], scores, start, seed, restarts, guard)
                 r.update(split=split, nlp_id=rec["nlp_id"], method=m, n_variables=len(names),
                          size=None if r["conflict"] is None else len(r["conflict"]),
                          is_stored_mis=r["conflict"] is not None and frozenset(r["conflict"]) in stored,
@@ -187,6 +190,7 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
                       "n_stored_mis": int(sum(r["is_stored_mis"] for r in its)),
                       "n_certified": int(sum(r["certified"] for r in its)),
                       "n_refuted": int(sum(r["refuted"] for r in its)),
+                      "n_repairs": int(sum(r.get("repairs", 0) for r in its)),
                       "n_none": int(sum(r["conflict"] is None for r in its))}
         base = out["GNN+g1"]
         for m in rows:
@@ -208,6 +212,7 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
         "n_per_split": int(n_per_split),
         "seed": int(seed),
         "restarts": int(restarts),
+        "guard": bool(guard),
         "methods": rows,
         "table3": table,
         "splits": split_out,

@@ -261,3 +261,31 @@ def test_bench_extract_small():
     out = bench_extract(n=3, seed=0, max_mis=3)
     assert out["n"] == 3 and out["labels"]["certified_share"] is not None
     assert set(out["methods"]) == {"deletion", "quickxplain", "expert"}
+
+
+def test_neighbour_guard_repairs_a_solver_miss(instances, labels):
+    from fnlp_bench.conflicts import DeletionFilter
+    from fnlp_bench.oracle import NeighbourGuard
+
+    nlp = instances[11]
+    true_mis = labels[11].mis[0]
+    v = sorted(true_mis, key=nlp._index.__getitem__)[0]
+    miss = frozenset(true_mis - {v})  # feasible, but the inner method "found" it (a solver miss)
+
+    class Wrong(DeletionFilter):
+        calls = 0
+
+        def compute(self, elements):
+            Wrong.calls += 1
+            if Wrong.calls == 1:
+                return miss
+            return super().compute(elements)
+
+    cached = CachedOracle(NLPOracle(nlp))
+    g = NeighbourGuard(Wrong(cached), nlp)
+    assert g.compute(nlp.variable_names) in labels[11].mis
+    assert g.repairs == 1 and g.stats.calls > 0
+    assert cached.feasible(miss)  # recorded feasible: its witness is in the cache
+    # a true MIS passes the guard untouched
+    g = NeighbourGuard(make_algorithm("oracle", nlp, CachedOracle(NLPOracle(nlp))), nlp)
+    assert g.compute(nlp.variable_names, start=true_mis) == true_mis and g.repairs == 0
