@@ -362,17 +362,18 @@ def _stats_dict(st: Stats) -> dict:
 
 
 def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int,
-                                  count: bool = False) -> dict | None:
+                                  count: bool = False, max_checks: int | None = None) -> dict | None:
     """A witness of ``G[m]`` found from the witness of some ``G[m - {v}]``, else None.
 
     A local solver can miss the solution of ``G[m]`` from its default starts while every
     one-smaller subgraph solves; the witness of ``G[m - {v}]`` (plus ``v``'s seed value) violates
     only the constraints at ``v``, so a solve from it is cheap and usually decisive.  Each
     ``G[m - {v}]`` is asked through the cache (its witness is the one certification uses).
-    ``count``: add the solves from witnesses to ``cached.stats`` (they bypass the cache).
+    ``count``: add the solves from witnesses to ``cached.stats`` (they bypass the cache);
+    ``max_checks``: try only the first that many ``v`` (in variable order).
     """
     order = sorted(m, key=nlp._index.__getitem__)
-    for v in order:
+    for v in order[:max_checks]:
         rest = frozenset(m - {v})
         if not rest:
             continue
@@ -391,23 +392,30 @@ def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: froz
     return None
 
 
+#: one-smaller subgraphs whose witnesses :class:`NeighbourGuard` tries (None = all): a refuted
+#: conflict usually solves from the first; the full check stays in the post-hoc certification
+GUARD_CHECKS = 2
+
+
 class NeighbourGuard(MISAlgorithm):
     """An extraction method with labelling's guard against local-solver misses.
 
     After ``inner.compute`` returns a conflict ``M``, :func:`refuted_by_neighbour_witness` tries
-    to solve ``G[M]`` from the witness of each one-smaller subgraph.  If one succeeds, ``M`` was a
+    to solve ``G[M]`` from the witness of a one-smaller subgraph (the first ``max_checks`` of them).  If one succeeds, ``M`` was a
     false infeasible verdict: it is recorded feasible in the cache (dropping the contradicted
     infeasible entries) and ``inner`` runs again on the same cache, at most ``max_repairs`` times.
     The guard's solves are counted as solver calls of the cache and its time is in ``stats``.
     ``repairs`` tells how many conflicts were refuted during the last ``compute``.
     """
 
-    def __init__(self, inner: MISAlgorithm, nlp: FactoredNLP, seed: int = 0, max_repairs: int = 3) -> None:
+    def __init__(self, inner: MISAlgorithm, nlp: FactoredNLP, seed: int = 0, max_repairs: int = 3,
+                 max_checks: int | None = GUARD_CHECKS) -> None:
         super().__init__(inner.oracle, key=inner.key)
         self.inner = inner
         self.nlp = nlp
         self.seed = int(seed)
         self.max_repairs = int(max_repairs)
+        self.max_checks = max_checks
         self.repairs = 0
 
     def __getattr__(self, name: str) -> Any:  # reducer, relaxed_stats, used_start, ... of inner
@@ -420,7 +428,8 @@ class NeighbourGuard(MISAlgorithm):
             self.repairs = 0
             m = self.inner.compute(elements, **kw)
             while m is not None:
-                w = refuted_by_neighbour_witness(self.nlp, self.oracle, frozenset(m), self.seed, count=True)
+                w = refuted_by_neighbour_witness(self.nlp, self.oracle, frozenset(m), self.seed, count=True,
+                                                 max_checks=self.max_checks)
                 if w is None or self.repairs >= self.max_repairs:
                     break
                 self.repairs += 1
