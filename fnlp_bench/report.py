@@ -282,8 +282,8 @@ def _write_table3(t3: Mapping, out_dir: Path) -> tuple[Path, Path]:
             "calls (cache hits excluded, relaxed solves of the expert included), time = wall time of the "
             "extraction without the GNN's inference; one run per NLP and method, each with a fresh cache. "
             f"GNN run `{t3.get('gnn_run_dir')}`, data `{t3.get('data_dir')}`, oracle seed {t3.get('seed')}."
-            + (" Every method runs with the neighbour-witness guard (its conflict is re-solved from the "
-               "one-smaller subgraphs' witnesses, a refuted one is repaired; those solves and their time "
+            + (" Every method runs with the neighbour-witness guard (its conflict is re-solved from the witnesses of "
+               "its first two one-smaller subgraphs, a refuted one is repaired; those solves and their time "
                "are counted)." if t3.get("guard") else ""),
             "", _markdown_table(header, body), ""]
     pooled = t3.get("splits", {}).get("all", {}).get("methods", {})
