@@ -73,7 +73,11 @@ def test_table3_per_nlp_values(t3):
     pooled = t3["splits"]["all"]["methods"]
     assert pooled["Oracle"]["n_certified"] == 1 and pooled["Oracle"]["n_refuted"] == 0
     assert oracle["is_stored_mis"]  # started on a stored MIS: Solve + Reduce keeps it
-    assert oracle["calls"] == 1 + oracle["size"]  # 1 solve of the MIS + one per deletion (fresh cache)
+    # 1 solve of the MIS + one per deletion (fresh cache) + the guard's warm-started re-solves
+    from fnlp_bench.oracle import GUARD_CHECKS
+
+    assert oracle["repairs"] == 0
+    assert oracle["calls"] == 1 + oracle["size"] + min(GUARD_CHECKS, oracle["size"])
 
 
 def test_table3_unknown_method(tiny):
