@@ -186,8 +186,9 @@ def load_source(config: TrainConfig, data_dir: Path | str, split: str):
 
 
 def _n_val(data_dir: Path, n_train: int) -> int:
-    """Validation NLPs of the train split, from the dataset's preset (``round(val_fraction * n)``)."""
-    vf, n = 0.2, n_train
+    """Validation NLPs of the ``n_train`` train-split NLPs present: ``round(val_fraction * n_train)``
+    with the dataset preset's ``val_fraction`` (so a ``generate --limit`` prefix gets the same share)."""
+    vf = 0.2
     for name in ("manifest.json", "config.json"):
         p = data_dir / name
         if p.is_file():
@@ -195,9 +196,8 @@ def _n_val(data_dir: Path, n_train: int) -> int:
             preset = cfg.get("config", cfg).get("preset", {})
             if isinstance(preset, dict) and "val_fraction" in preset:
                 vf = float(preset["val_fraction"])
-                n = int(preset.get("splits", {}).get("train", {}).get("n", n_train))
                 break
-    return int(round(vf * n))
+    return int(round(vf * n_train))
 
 
 def split_train_val(source, data_dir: Path | str) -> tuple[list[int], list[int]]:

@@ -129,6 +129,9 @@ def test_limit_is_a_prefix_of_the_full_dataset_and_extends_in_place(reference, t
     from fnlp_bench.storage import iter_records
 
     assert [r["nlp_id"] for r in iter_records(out, SPLIT)] == [f"train-{i:06d}" for i in range(3)]
+    from fnlp_bench.train import _n_val
+
+    assert _n_val(out, 3) == 1  # the preset's val_fraction (0.34) of the 3 NLPs present, not of 6
     # shards beyond a smaller limit would be read by every loader: refused, nothing rewritten
     man = generate("tiny", [SPLIT], out, seed=0, workers=1)  # extend to the whole split
     assert "partial" not in man and man["counts"] == {SPLIT: 6}
