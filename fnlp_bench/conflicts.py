@@ -487,6 +487,14 @@ class CachedOracle:
             self._infeasible.remove(self._infeasible.rows_subset_of(q))
         self._add_feasible(q, len(s), witness)
 
+    def count_external_call(self, feasible: bool, solve_time_s: float = 0.0) -> None:
+        """Count a solver call made outside the cache (e.g. a solve from a chosen warm start)."""
+        if feasible:
+            self.stats.calls_feasible += 1
+        else:
+            self.stats.calls_infeasible += 1
+        self.stats.solver_time_s += solve_time_s
+
     def known_infeasible_sets(self) -> list[frozenset]:
         """The cached minimal known-infeasible sets."""
         return [self._index.decode(self._infeasible.row(i)) for i in range(len(self._infeasible))]

@@ -116,10 +116,7 @@ def n_shards(preset: Preset, split: str, limit: int | None = None) -> int:
 def n_limited(preset: Preset, split: str, limit: int | None) -> int:
     """NLPs of ``split`` in a dataset generated with ``limit``: whole shards, so always the same
     NLPs (and byte-identical shard files) as the first shards of the full preset."""
-    n = preset.split(split).n
-    if limit is None:
-        return n
-    return min(n, n_shards(preset, split, limit) * preset.shard_size)
+    return min(preset.split(split).n, n_shards(preset, split, limit) * preset.shard_size)
 
 
 def _sha256(path: Path) -> str:
@@ -217,7 +214,7 @@ def generate(preset_name: str, splits: Iterable[str], out: Path, seed: int = 0, 
 
     ``limit`` generates only the first ``limit`` NLPs of each split (rounded up to whole shards):
     a *prefix* of the preset, the same NLPs the full run makes first.  The manifest records it
-    (``limit``); a later run with a larger limit, or none, extends the same folder.
+    under ``partial``; a later run with a larger limit, or none, extends the same folder.
     """
     preset = get_preset(preset_name)
     splits = list(splits)
@@ -312,7 +309,7 @@ def finalize(out: Path, preset: Preset, seed: int, splits: list[str], results: l
             pass
     present = list_shards(out)
     for s in sorted(wanted):
-        k_max = (wanted[s] + preset.shard_size - 1) // preset.shard_size
+        k_max = n_shards(preset, s, wanted[s])
         extra = [p for p in present if p.startswith(f"shards/{s}-") and int(p.rsplit("-", 1)[1]) >= k_max]
         if extra:
             raise UserError(f"{out} holds {len(extra)} shard(s) of {s} beyond its first {wanted[s]} NLPs "

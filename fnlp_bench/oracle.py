@@ -283,19 +283,17 @@ def make_algorithm(method: str, nlp: FactoredNLP, cached: CachedOracle,
     # model-guided
     if scores is None:
         raise UserError(f"method {method!r} needs per-variable scores (scores=...)")
-    sc = _scores_dict(nlp, scores)
     if m == "model+g1-paper":  # Algorithm 1 as printed: delta0 = 0.5, Reduce = g1 everywhere
-        return ModelGuided(cached, sc, components=nlp.connected_components, reduce=DeletionFilter,
-                           delta=PAPER_DELTA0, delta_r=MODEL_DELTA_R, key=key)
-    if m == "model+g1":
+        kw: dict[str, Any] = dict(reduce=DeletionFilter, delta=PAPER_DELTA0)
+    elif m == "model+g1":
         # g1 reduces the model's candidates; the whole NLP (the model gave no infeasible
         # candidate) is reduced with QuickXplain, so a miss costs about one General 2 run
         # instead of a deletion filter over every variable
-        return ModelGuided(cached, sc, components=nlp.connected_components, reduce=DeletionFilter,
-                           fallback_reduce=lambda o: QuickXplain(o, key=key),
-                           delta=MODEL_DELTA0, delta_r=MODEL_DELTA_R, key=key)
-    return ModelGuided(cached, sc, components=nlp.connected_components, reduce=lambda o: _expert(nlp, o),
-                       delta=MODEL_DELTA0, delta_r=MODEL_DELTA_R, key=key)
+        kw = dict(reduce=DeletionFilter, fallback_reduce=lambda o: QuickXplain(o, key=key), delta=MODEL_DELTA0)
+    else:
+        kw = dict(reduce=lambda o: _expert(nlp, o), delta=MODEL_DELTA0)
+    return ModelGuided(cached, _scores_dict(nlp, scores), components=nlp.connected_components,
+                       delta_r=MODEL_DELTA_R, key=key, **kw)
 
 
 def _scores_dict(nlp: FactoredNLP, scores) -> dict[str, float]:
@@ -382,11 +380,7 @@ def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: froz
             return None  # not even minimal: leave it to certification
         r = solve(nlp, order, restarts=1, seed=seed + 1, warm_start=dict(ver.witness), staged=False)
         if count:  # these solves bypass the cache: count them as its own calls
-            cached.stats.solver_time_s += r.solve_time_s
-            if r.feasible:
-                cached.stats.calls_feasible += 1
-            else:
-                cached.stats.calls_infeasible += 1
+            cached.count_external_call(r.feasible, r.solve_time_s)
         if r.feasible:
             return r.witness
     return None
@@ -401,8 +395,8 @@ class NeighbourGuard(MISAlgorithm):
     """An extraction method with labelling's guard against local-solver misses.
 
     After ``inner.compute`` returns a conflict ``M``, :func:`refuted_by_neighbour_witness` tries
-    to solve ``G[M]`` from the witness of a one-smaller subgraph (the first ``max_checks`` of them).  If one succeeds, ``M`` was a
-    false infeasible verdict: it is recorded feasible in the cache (dropping the contradicted
+    to solve ``G[M]`` from the witness of a one-smaller subgraph (the first ``max_checks`` of
+    them).  If one succeeds, ``M`` was a false infeasible verdict: it is recorded feasible in the cache (dropping the contradicted
     infeasible entries) and ``inner`` runs again on the same cache, at most ``max_repairs`` times.
     The guard's solves are counted as solver calls of the cache and its time is in ``stats``.
     ``repairs`` tells how many conflicts were refuted during the last ``compute``.
