@@ -37,6 +37,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     ``limit`` runs it on the first ``limit`` NLPs of each split (``generate --limit``): folders are
     then named ``<preset>-first<limit>`` so that its runs and tables never mix with the full preset's.
     """
+    from . import storage
     from .evaluate import evaluate_run
     from .generate import generate
     from .report import leaderboard_record, report, write_record
@@ -59,6 +60,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
         _log(f"[1/4] generating {preset.name} into {data}")
         generate(preset.name, list(preset.splits), data, seed=0, workers=workers, limit=limit)
 
+    data_sha = storage.sha256_file(data / "manifest.json")  # evaluations of other data are redone
     _log("[2/4] training and evaluating " + ", ".join(MODELS) + f" over {n_seeds} seeds")
     for model in MODELS:
         for s in range(n_seeds):
@@ -67,15 +69,16 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
                 _log(f"  train {model} seed {s}")
                 train(TrainConfig(model=model, seed=s, epochs=plan["epochs"], augment=default_augment(model)), data,
                       run, progress=False)
-            ev_file = run / "evaluation.json"
-            if ev_file.exists():
+            ev_file, ev_sha = run / "evaluation.json", run / "evaluation.dataset"
+            if ev_file.exists() and ev_sha.exists() and ev_sha.read_text().strip() == data_sha:
                 ev = json.loads(ev_file.read_text())
             else:
+                _log(f"  evaluate {model} seed {s}")
                 ev = evaluate_run(run, data, write=True)
             write_record(leaderboard_record(run, data, ev), board)
 
     t3 = board / "table3.json"
-    if t3.exists():
+    if t3.exists() and json.loads(t3.read_text()).get("dataset_sha256") == data_sha:
         _log("[3/4] Table III: done, skipped")
     else:
         n = table3_n or plan["table3"]

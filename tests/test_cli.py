@@ -79,4 +79,12 @@ def test_reproduce_tiny_end_to_end(tmp_path):
         assert Path(out["report"][name]).exists()
     # a second run skips everything that is done
     r2 = run("reproduce", "--preset", "tiny", "--root", str(tmp_path), "--workers", "2")
-    assert r2.returncode == 0 and "skipped" in r2.stderr
+    assert r2.returncode == 0 and "skipped" in r2.stderr and "evaluate" not in r2.stderr
+    # an evaluation (or Table III) of other data than the folder's is redone, not reused
+    run_dir = tmp_path / "runs" / "tiny-v1" / "gnn-seed0"
+    sha = (run_dir / "evaluation.dataset").read_text().strip()
+    assert sha == json.loads(Path(out["leaderboard"], "table3.json").read_text())["dataset_sha256"]
+    (run_dir / "evaluation.dataset").write_text("0" * 64 + "\n")
+    r3 = run("reproduce", "--preset", "tiny", "--root", str(tmp_path), "--workers", "2")
+    assert r3.returncode == 0 and "evaluate gnn seed 0" in r3.stderr and "evaluate mlp seed 0" not in r3.stderr
+    assert (run_dir / "evaluation.dataset").read_text().strip() == sha

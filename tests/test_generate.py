@@ -164,3 +164,20 @@ def test_cli_errors_exit_2(tmp_path):
     assert r.returncode == 2 and "unknown preset 'nope'" in r.stderr and "Traceback" not in r.stderr
     r = run("info", str(tmp_path / "missing"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
+
+
+def test_labels_of_a_released_preset_are_unchanged():
+    """Labelling regression guard: five quick-v2 Train NLPs relabelled by today's code must match
+    the released quick-v2 data (the dataset behind ``leaderboard/quick-v2``) in verdict, MIS and
+    labelling cost.  If this fails, a code change altered what an existing preset generates:
+    give the change new preset versions (``fnlp_bench/presets.py``) instead of editing old ones.
+    (Exact solver numerics are platform-dependent; the reference was made on the CI machine.)"""
+    from fnlp_bench.generate import make_record
+
+    ref = json.loads((Path(__file__).parent / "data" / "quick-v2-train-labels.json").read_text())
+    preset = get_preset(ref["preset"])
+    assert any(not r["feasible"] for r in ref["nlps"]) and any(len(r["mis"]) > 1 for r in ref["nlps"])
+    for r in ref["nlps"]:
+        rec, _ = make_record(preset, ref["split"], r["index"], ref["seed"])
+        got = {k: rec["labelling"][k] for k in r["labelling"]}
+        assert (rec["feasible"], rec["mis"], got) == (r["feasible"], r["mis"], r["labelling"]), rec["nlp_id"]
