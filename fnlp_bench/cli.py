@@ -308,11 +308,11 @@ def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | qu
 @app.command()
 def info(data: Path = typer.Argument(..., help="Dataset folder.")) -> None:
     """Dataset statistics: NLPs, infeasible share, sizes, MIS histograms, labelling cost."""
-    from .storage import dataset_statistics, load_manifest
+    from .storage import dataset_checksum, dataset_statistics, load_manifest
 
     man = load_manifest(data)
     _emit({"dataset": str(data), "preset": man["config"]["preset"]["name"], "seed": man["config"]["seed"],
-           "schema_version": man["schema_version"], "counts": man["counts"],
+           "schema_version": man["schema_version"], "checksum": dataset_checksum(data), "counts": man["counts"],
            **({"partial": man["partial"]} if "partial" in man else {}),
            "statistics": dataset_statistics(data, splits=sorted(man["counts"]))})
 

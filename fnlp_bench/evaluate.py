@@ -206,7 +206,7 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
     """``{split: Evaluator metrics}`` of a trained run (default: every split of the dataset).
 
     With ``write=True`` also saves them as ``<run_dir>/evaluation.json``, and the sha256 of the
-    dataset's ``manifest.json`` they were computed on as ``<run_dir>/evaluation.dataset`` (so a
+    dataset they were computed on (:func:`fnlp_bench.storage.dataset_checksum`) as ``<run_dir>/evaluation.dataset`` (so a
     rerun of ``reproduce`` can tell a stale evaluation from a current one).  The ``train`` split is
     scored whole (train and validation parts together); the pseudo-split ``val`` scores only its
     validation part (the held-out NLPs that early stopping used).
@@ -233,5 +233,5 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
             out[s] = ev.evaluate_split(data_dir, s, predict(model, config, data_dir, s))
     if write:
         (Path(run_dir) / "evaluation.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
-        (Path(run_dir) / "evaluation.dataset").write_text(storage.sha256_file(Path(data_dir) / "manifest.json") + "\n")
+        (Path(run_dir) / "evaluation.dataset").write_text(storage.dataset_checksum(data_dir) + "\n")
     return out

@@ -82,7 +82,7 @@ def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Ma
     ``evaluation`` is :func:`fnlp_bench.evaluate.evaluate_run`'s result ``{split: metrics}``.
     Keys: ``model``, ``seed``, ``config`` (the run's ``config.json``), ``dataset`` (``preset``,
     ``seed``, ``version`` = fnlp_bench version of the writer, ``schema_version``, ``sha256`` of
-    ``manifest.json``, ``counts``), ``splits`` (``{split: {"n_nlps", "table1", "table2"}}``),
+    the data files (:func:`fnlp_bench.storage.dataset_checksum`), ``counts``), ``splits`` (``{split: {"n_nlps", "table1", "table2"}}``),
     ``params``, ``train_time_s``, ``epochs_run``, ``best_epoch`` (from ``metrics.json``),
     ``run_dir``, ``data_dir``, ``created``.
     """
@@ -108,7 +108,7 @@ def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Ma
             "seed": mcfg.get("seed"),
             "version": mcfg.get("fnlp_bench_version", manifest.get("writer", {}).get("fnlp_bench")),
             "schema_version": manifest.get("schema_version"),
-            "sha256": storage.sha256_file(data_dir / "manifest.json"),
+            "sha256": storage.dataset_checksum(data_dir),
             "counts": manifest.get("counts", {}),
             "partial": manifest.get("partial"),
         },
@@ -240,7 +240,7 @@ def _write_metric_table(rows: Sequence[Mapping], table: str, out_dir: Path) -> t
                         + [f"({_fmt_ms(idx.get((model, s, m1)))}, {_fmt_ms(idx.get((model, s, m2)))})" for s in splits])
             if model in paper:
                 body.append([title, "paper", ""] + [_fmt_paper(paper[model].get(s)) for s in splits])
-        parts += [f"## Dataset `{name}` (manifest sha256 `{sha[:8]}`)", "", _markdown_table(header, body), ""]
+        parts += [f"## Dataset `{name}` (data checksum `{sha[:8]}`)", "", _markdown_table(header, body), ""]
     md_path.write_text("\n".join(parts))
     return md_path, csv_path
 

@@ -60,7 +60,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
         _log(f"[1/4] generating {preset.name} into {data}")
         generate(preset.name, list(preset.splits), data, seed=0, workers=workers, limit=limit)
 
-    data_sha = storage.sha256_file(data / "manifest.json")  # evaluations of other data are redone
+    data_sha = storage.dataset_checksum(data)  # evaluations of other data are redone
     _log("[2/4] training and evaluating " + ", ".join(MODELS) + f" over {n_seeds} seeds")
     for model in MODELS:
         for s in range(n_seeds):

@@ -473,6 +473,18 @@ def _schema_msg(what: str, version) -> str:
             f"regenerate with fnlp-bench generate")
 
 
+def dataset_checksum(directory: Path | str) -> str:
+    """The dataset's identity: sha256 of its manifest's ``files`` map (file name -> sha256), as
+    sorted JSON.
+
+    The data files are byte-identical for the same preset and seed, but ``manifest.json`` itself
+    also holds measured labelling times, so its own sha256 differs between two generations of the
+    same data.  This checksum does not: it names the data, whoever generated it.
+    """
+    files = load_manifest(directory)["files"]
+    return hashlib.sha256(json.dumps(files, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
 def load_manifest(directory: Path | str) -> dict:
     """Read ``manifest.json``; ``UserError`` if it is missing, unreadable or of another schema version."""
     path = Path(directory) / MANIFEST_NAME

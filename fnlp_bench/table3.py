@@ -209,7 +209,7 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
     return {
         "gnn_run_dir": str(gnn_run_dir),
         "data_dir": str(data_dir),
-        "dataset_sha256": storage.sha256_file(data_dir / "manifest.json"),
+        "dataset_sha256": storage.dataset_checksum(data_dir),
         "n_per_split": int(n_per_split),
         "seed": int(seed),
         "restarts": int(restarts),

@@ -74,6 +74,12 @@ def test_same_seed_same_bytes_across_worker_counts(reference, tmp_path):
     out = tmp_path / "w2"
     generate("tiny", [SPLIT], out, seed=0, workers=2)
     assert _data_shas(out) == _data_shas(reference)
+    # the manifests differ (measured times), the dataset checksum does not
+    from fnlp_bench.storage import dataset_checksum, sha256_file
+
+    assert sha256_file(out / "manifest.json") != sha256_file(reference / "manifest.json")
+    assert dataset_checksum(out) == dataset_checksum(reference)
+    assert len(dataset_checksum(out)) == 64
 
 
 def test_dask_local_cluster_same_bytes(reference, tmp_path):

@@ -55,7 +55,7 @@ def board(tmp_path):
 
 def test_record_fields_and_name(board):
     lb, data, paths = board
-    sha = storage.sha256_file(data / "manifest.json")
+    sha = storage.dataset_checksum(data)
     assert paths[0].name == f"gnn-seed0-{sha[:8]}.json" and paths[0].parent == lb / "runs"
     rec = json.loads(paths[0].read_text())
     assert rec["model"] == "gnn" and rec["seed"] == 0 and rec["params"] == 1234 and rec["train_time_s"] == 5.5
