@@ -205,9 +205,10 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
                  threshold: float = 0.5, write: bool = False) -> dict:
     """``{split: Evaluator metrics}`` of a trained run (default: every split of the dataset).
 
-    With ``write=True`` also saves them as ``<run_dir>/evaluation.json``, and the sha256 of the
-    dataset they were computed on (:func:`fnlp_bench.storage.dataset_checksum`) as ``<run_dir>/evaluation.dataset`` (so a
-    rerun of ``reproduce`` can tell a stale evaluation from a current one).  The ``train`` split is
+    With ``write=True`` also saves them as ``<run_dir>/evaluation.json``, and the checksum of the
+    dataset they were computed on (:func:`fnlp_bench.storage.dataset_checksum`) as
+    ``<run_dir>/evaluation.dataset`` (so a rerun of ``reproduce`` can tell a stale evaluation from
+    a current one).  The ``train`` split is
     scored whole (train and validation parts together); the pseudo-split ``val`` scores only its
     validation part (the held-out NLPs that early stopping used).
     """

@@ -396,8 +396,9 @@ class NeighbourGuard(MISAlgorithm):
 
     After ``inner.compute`` returns a conflict ``M``, :func:`refuted_by_neighbour_witness` tries
     to solve ``G[M]`` from the witness of a one-smaller subgraph (the first ``max_checks`` of
-    them).  If one succeeds, ``M`` was a false infeasible verdict: it is recorded feasible in the cache (dropping the contradicted
-    infeasible entries) and ``inner`` runs again on the same cache, at most ``max_repairs`` times.
+    them).  If one succeeds, ``M`` was a false infeasible verdict: it is recorded feasible in the
+    cache (dropping the contradicted infeasible entries) and ``inner`` runs again on the same
+    cache, at most ``max_repairs`` times.
     The guard's solves are counted as solver calls of the cache and its time is in ``stats``.
     ``repairs`` tells how many conflicts were refuted during the last ``compute``.
     """

@@ -82,7 +82,8 @@ def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Ma
     ``evaluation`` is :func:`fnlp_bench.evaluate.evaluate_run`'s result ``{split: metrics}``.
     Keys: ``model``, ``seed``, ``config`` (the run's ``config.json``), ``dataset`` (``preset``,
     ``seed``, ``version`` = fnlp_bench version of the writer, ``schema_version``, ``sha256`` of
-    the data files (:func:`fnlp_bench.storage.dataset_checksum`), ``counts``), ``splits`` (``{split: {"n_nlps", "table1", "table2"}}``),
+    the data files (:func:`fnlp_bench.storage.dataset_checksum`), ``counts``), ``splits``
+    (``{split: {"n_nlps", "table1", "table2"}}``),
     ``params``, ``train_time_s``, ``epochs_run``, ``best_epoch`` (from ``metrics.json``),
     ``run_dir``, ``data_dir``, ``created``.
     """
