@@ -20,6 +20,13 @@ from __future__ import annotations
 import numpy as np
 
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # d Rz / d yaw = S Rz
+_EYE4 = np.eye(4)
+_ZERO44 = np.zeros((4, 4))
+# shared read-only Jacobians of pose_residual (an in-place write raises instead of corrupting them)
+_EYE4_RO = np.eye(4)
+_EYE4_RO.setflags(write=False)
+_NEG_EYE4_RO = -np.eye(4)
+_NEG_EYE4_RO.setflags(write=False)
 
 
 def cross_cols(W: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -52,9 +59,9 @@ def compose(parent: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray
     pose = np.empty(4)
     pose[:3] = parent[:3] + rxyz
     pose[3] = parent[3] + rel[3]
-    Jp = np.eye(4)
+    Jp = _EYE4.copy()
     Jp[:3, 3] = _S @ rxyz
-    Jr = np.zeros((4, 4))
+    Jr = _ZERO44.copy()
     Jr[:3, :3] = R
     Jr[3, 3] = 1.0
     return pose, Jp, Jr
@@ -73,7 +80,7 @@ def pose_residual(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarra
     """``p1 - p2`` for poses with a wrapped yaw component; Jacobians are ``I`` and ``-I``."""
     r = p1 - p2
     r[3] = wrap(r[3])
-    return r, np.eye(4), -np.eye(4)
+    return r, _EYE4_RO, _NEG_EYE4_RO
 
 
 def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndarray,
@@ -101,7 +108,7 @@ def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndar
     dx = cross_cols(Jw, xg)  # 3x7: d x_g / d q
     n2 = xg[0] ** 2 + xg[1] ** 2
     Jq[3] = (xg[0] * dx[1] - xg[1] * dx[0]) / max(n2, 1e-12)
-    Jr = np.zeros((4, 4))
+    Jr = _ZERO44.copy()
     Jr[:3, :3] = M
     Jr[3, 3] = 1.0
     return pose, Jq, Jr
@@ -123,6 +130,14 @@ def downward_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.nda
     zg = R[:, 2]
     dz = cross_cols(Jw, zg)
     return np.array([zg[2] + 0.5]), dz[2:3].copy()
+
+
+def upright_downward(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`upright_residual` and :func:`downward_residual` from one cross product:
+    ``(h_up (2,), J_up (2x7), h_down (1,), J_down (1x7))``."""
+    zg = R[:, 2]
+    dz = cross_cols(Jw, zg)
+    return zg[:2].copy(), dz[:2].copy(), np.array([zg[2] + 0.5]), dz[2:3].copy()
 
 
 def sphere_box_distance(centers: np.ndarray, box_pose: np.ndarray, half: np.ndarray
@@ -222,24 +237,28 @@ def sphere_box_min(centers: np.ndarray, radius: np.ndarray, valid: np.ndarray, b
     poses ``(x, y, z, yaw)``, ``half`` (N,3) half extents.  Returns ``(d (N,), argmin sphere
     (N,), dd/dcenter of that sphere (N,3), dd/dbox (N,4))``.
     """
+    # per coordinate (no (N,S,3) stacks); the same operations as the stacked form, bit for bit
     c, s = np.cos(box[:, 3]), np.sin(box[:, 3])
-    rel = centers - box[:, None, :3]
-    lx = c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1]
-    ly = -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1]
-    lz = rel[..., 2]
-    local = np.stack([lx, ly, lz], axis=-1)  # (N,S,3)
-    q = np.abs(local) - half[:, None, :]
-    outside = np.maximum(q, 0.0)
-    dout = np.sqrt(np.sum(outside**2, axis=-1))
-    inside = np.minimum(np.max(q, axis=-1), 0.0)
+    cc, ss = c[:, None], s[:, None]
+    rx = centers[..., 0] - box[:, None, 0]
+    ry = centers[..., 1] - box[:, None, 1]
+    lz = centers[..., 2] - box[:, None, 2]
+    lx = cc * rx + ss * ry
+    ly = -ss * rx + cc * ry
+    q0 = np.abs(lx) - half[:, None, 0]
+    q1 = np.abs(ly) - half[:, None, 1]
+    q2 = np.abs(lz) - half[:, None, 2]
+    o0, o1, o2 = np.maximum(q0, 0.0), np.maximum(q1, 0.0), np.maximum(q2, 0.0)
+    dout = np.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
+    inside = np.minimum(np.maximum(np.maximum(q0, q1), q2), 0.0)
     d = dout + inside - radius[None, :]
     d = np.where(valid, d, np.inf)
     i = np.argmin(d, axis=1)
     rows = np.arange(len(i))
     dmin = d[rows, i]
-    loc = local[rows, i]
-    qq = q[rows, i]
-    out = outside[rows, i]
+    loc = np.stack([lx[rows, i], ly[rows, i], lz[rows, i]], axis=1)
+    qq = np.stack([q0[rows, i], q1[rows, i], q2[rows, i]], axis=1)
+    out = np.stack([o0[rows, i], o1[rows, i], o2[rows, i]], axis=1)
     do = dout[rows, i]
     sgn = np.where(loc >= 0, 1.0, -1.0)
     g_local = np.zeros_like(loc)

@@ -115,10 +115,36 @@ class Frame:
     entity: str = ""
 
 
+_TABLE_FRAMES: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def table_frame_constants(pose: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(parent pose (4,), Rz(yaw) (3x3), d pose / d rel (4x4))`` of a constant table frame,
+    computed once per pose exactly as :func:`geometry.compose` computes them (read-only arrays)."""
+    hit = _TABLE_FRAMES.get(pose)
+    if hit is None:
+        P = np.asarray(pose, dtype=float)
+        R = geo.rotz(P[3])
+        _, _, Jr = geo.compose(P, np.zeros(4))
+        for a in (P, R, Jr):
+            a.setflags(write=False)
+        hit = _TABLE_FRAMES[pose] = (P, R, Jr)
+    return hit
+
+
+def table_compose(pose: tuple, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``geometry.compose(pose, rel)`` for a constant table frame, bit for bit: ``(pose, J_rel)``."""
+    P, R, Jr = table_frame_constants(pose)
+    out = np.empty(4)
+    out[:3] = P[:3] + R @ rel[:3]
+    out[3] = P[3] + rel[3]
+    return out, Jr
+
+
 def _frame_compose(frame: Frame, args: list, rel: np.ndarray):
     """Pose of a child with relative pose ``rel`` in ``frame``; returns (pose, {arg: J}, J_rel)."""
     if frame.kind == "table":
-        pose, _, Jr = geo.compose(np.asarray(frame.pose), rel)
+        pose, Jr = table_compose(frame.pose, rel)
         return pose, {}, Jr
     if frame.kind == "object":
         pose, Jp, Jr = geo.compose(args[frame.arg], rel)
@@ -224,15 +250,26 @@ def _eval_posediff(c: Constraint, args):
         blocks[k] = Jpose @ Jk
     if frame.kind == "gripper":
         kin: RobotKin = args[frame.arg]
-        hu, Ju = geo.upright_residual(kin.R, kin.Jw)
-        hd, Jd = geo.downward_residual(kin.R, kin.Jw)
+        hu, Ju, hd, Jd = geo.upright_downward(kin.R, kin.Jw)
         r = np.concatenate([r, hu, hd])
         for i in range(len(blocks)):
+            b = np.zeros((7, blocks[i].shape[1]))
+            b[:4] = blocks[i]
             if i == frame.arg:
-                blocks[i] = np.vstack([blocks[i], Ju, Jd])
-            else:
-                blocks[i] = np.vstack([blocks[i], np.zeros((3, blocks[i].shape[1]))])
+                b[4:6] = Ju
+                b[6:] = Jd
+            blocks[i] = b
     return r, blocks
+
+
+def posediff_upright_rows(c: Constraint, kin: RobotKin) -> tuple[np.ndarray, np.ndarray]:
+    """Rows 4: of a gripper ``PoseDiff`` (:func:`_eval_posediff`): residual (3,) and its
+    Jacobian (3x7) in the gripper's ``q`` (the rows do not depend on the other variables)."""
+    hu, Ju, hd, Jd = geo.upright_downward(kin.R, kin.Jw)
+    J = np.empty((3, 7))
+    J[:2] = Ju
+    J[2:] = Jd
+    return np.concatenate([hu, hd]), J
 
 
 def _eval_kin(c: Constraint, args):
@@ -243,26 +280,24 @@ def _eval_kin(c: Constraint, args):
     p_new, Jn, Jrn = _frame_compose(new, args, args[1])
     r, J1, J2 = geo.pose_residual(p_new, p_old)
     dims = [a.q.shape[0] if isinstance(a, RobotKin) else a.shape[0] for a in args]
-    blocks = [np.zeros((4, d)) for d in dims]
+    # the releasing gripper (place, giver of a handover) must also hold the object top-down:
+    # 2 equality rows (grasp z axis vertical) + 1 inequality row (pointing down)
+    grip = old.kind == "gripper"
+    full = [np.zeros((7 if grip else 4, d)) for d in dims]
+    blocks = [b[:4] for b in full]
     blocks[0] += J2 @ Jro
     blocks[1] += J1 @ Jrn
     for k, Jk in Jo.items():
         blocks[k] += J2 @ Jk
     for k, Jk in Jn.items():
         blocks[k] += J1 @ Jk
-    if old.kind == "gripper":
-        # the releasing gripper (place, giver of a handover) must also hold the object top-down:
-        # 2 equality rows (grasp z axis vertical) + 1 inequality row (pointing down)
+    if grip:
         kin: RobotKin = args[old.arg]
-        hu, Ju = geo.upright_residual(kin.R, kin.Jw)
-        hd, Jd = geo.downward_residual(kin.R, kin.Jw)
+        hu, Ju, hd, Jd = geo.upright_downward(kin.R, kin.Jw)
         r = np.concatenate([r[:4], hu, hd])
-        r_eq, r_in = r[:6], r[6:]
-        for i in range(len(blocks)):
-            extra = np.vstack([Ju, Jd]) if i == old.arg else np.zeros((3, dims[i]))
-            blocks[i] = np.vstack([blocks[i], extra])
-        r = np.concatenate([r_eq, r_in])
-    return r, blocks
+        full[old.arg][4:6] = Ju
+        full[old.arg][6:] = Jd
+    return r, full
 
 
 def _sphere_mask(link_index: np.ndarray, exclude: Sequence[int]) -> np.ndarray:
@@ -305,11 +340,25 @@ def _eval_collision(c: Constraint, args):
         k1: RobotKin = args[0]
         k2: RobotKin = args[1]
         pairs = c.params["pairs"]  # (P,2) sphere index pairs
-        diff = k1.centers[pairs[:, 0]] - k2.centers[pairs[:, 1]]
-        dist = np.sqrt(np.sum(diff**2, axis=1))
-        d = dist - _SPHERE_R[pairs[:, 0]] - _SPHERE_R[pairs[:, 1]]
-        i = int(np.argmin(d))
-        u = diff[i] / max(dist[i], 1e-12)
+        c1, c2 = k1.centers, k2.centers
+        if not c.params.get("handover") and len(pairs) == len(c1) * len(c2):
+            # all pairs in (i, j) row-major order: the same numbers from broadcasting, bit for bit
+            dx = c1[:, None, 0] - c2[None, :, 0]
+            dy = c1[:, None, 1] - c2[None, :, 1]
+            dz = c1[:, None, 2] - c2[None, :, 2]
+            dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+            d = (dist - _SPHERE_R[:, None]) - _SPHERE_R[None, :]
+            i = int(np.argmin(d))
+            d = d.ravel()
+            dist = dist.ravel()
+            diff_i = np.array([dx.flat[i], dy.flat[i], dz.flat[i]])
+        else:
+            diff = c1[pairs[:, 0]] - c2[pairs[:, 1]]
+            dist = np.sqrt(np.sum(diff**2, axis=1))
+            d = dist - _SPHERE_R[pairs[:, 0]] - _SPHERE_R[pairs[:, 1]]
+            i = int(np.argmin(d))
+            diff_i = diff[i]
+        u = diff_i / max(dist[i], 1e-12)
         J1 = u @ k1.Jc[pairs[i, 0]]
         J2 = -u @ k2.Jc[pairs[i, 1]]
         return np.array([m - d[i]]), [-J1[None], -J2[None]]
@@ -414,12 +463,15 @@ class FactoredNLP:
         s = set(subset)
         seen: set[int] = set()
         out = []
+        cons = self.constraints
+        sup = s.issuperset
         for v in s:
             for j in self._cons_of[v]:
-                if j not in seen and all(u in s for u in self.constraints[j].variables):
+                if j not in seen:
                     seen.add(j)
-                    out.append(j)
-        return [self.constraints[j] for j in sorted(out)]
+                    if sup(cons[j].variables):
+                        out.append(j)
+        return [cons[j] for j in sorted(out)]
 
     def connected_components(self, subset: Iterable[str]) -> list[frozenset[str]]:
         """Connected components of ``G[subset]`` (variables linked by non-unary constraints)."""

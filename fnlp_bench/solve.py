@@ -40,7 +40,8 @@ from scipy.optimize import minimize
 
 from . import geometry as geo
 from . import robot as rb
-from .nlp import COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation, robot_kins
+from .nlp import (COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation,
+                  posediff_upright_rows, robot_kins, table_frame_constants)
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -209,7 +210,7 @@ class ReducedProblem:
                 self.maps[n] = rep_map[r]
                 continue
             lo, hi = cls_b[r]
-            fixed = np.isclose(lo, hi, rtol=0.0, atol=1e-12)
+            fixed = (lo == hi) | (np.abs(lo - hi) <= 1e-12)  # np.isclose(lo, hi, rtol=0, atol=1e-12)
             idx = np.full(v.dim, -1)
             free = np.nonzero(~fixed)[0]
             if len(free):
@@ -240,6 +241,8 @@ class ReducedProblem:
 
         for n in self.subset:
             visit(n)
+        self._dconst: dict[str, np.ndarray] = {}
+        self._plan: dict | None = None  # see values()
         # constant rows
         self.rows: list[Constraint] = []
         self._const_checked = False
@@ -261,7 +264,6 @@ class ReducedProblem:
             self.n_in += ni
         self._cache_key: bytes | None = None
         self._cache_val = None
-        self._dconst: dict[str, np.ndarray] = {}
         self._build_groups()
 
     def _build_groups(self) -> None:
@@ -332,7 +334,104 @@ class ReducedProblem:
 
     # ------------------------------------------------------------------------------------
     def values(self, x: np.ndarray, with_jac: bool = True):
-        """Values of every subgraph variable (and d value / d x, dense) at free vector ``x``."""
+        """Values of every subgraph variable (and d value / d x, dense) at free vector ``x``.
+
+        Constant variables (no free component, and ``A``'s defined from constants only), their
+        Jacobians (zero), the kinematics of constant configurations and the constant Jacobians
+        of table-framed ``A``'s are computed once (:meth:`_build_plan`) and shared, read-only,
+        by every later call; the numbers are those of a from-scratch evaluation, bit for bit.
+        """
+        plan = self._plan
+        if plan is None:
+            plan = self._plan = self._build_plan()
+        vals: dict[str, np.ndarray] = {}
+        jacs: dict[str, np.ndarray] = {}
+        for name, cval, cjac, const, pos, src, D in plan["direct"]:
+            if cval is not None:
+                vals[name] = cval
+                if with_jac:
+                    jacs[name] = cjac
+                continue
+            val = const.copy()
+            val[pos] = x[src]
+            vals[name] = val
+            if with_jac:
+                jacs[name] = D
+        fq = plan["free_q"]
+        free_k = dict(zip(fq, robot_kins([vals[q] for q in fq], plan["free_q_bases"])))
+        ck = plan["const_kins"]
+        kins: dict[str, RobotKin] = {q: ck[q] if q in ck else free_k[q] for q in self._q_names}
+        for name, cval, cjac, kind, a_name, par, P, R, D in plan["adef"]:
+            if cval is not None:
+                vals[name] = cval
+                if with_jac:
+                    jacs[name] = cjac
+                continue
+            a = vals[a_name]
+            if kind == "table":
+                pose = np.empty(4)
+                pose[:3] = P[:3] + R @ a[:3]
+                pose[3] = P[3] + a[3]
+                vals[name] = pose
+                if with_jac:
+                    jacs[name] = D
+                continue
+            if kind == "object":
+                pose, Jp_, Jr = geo.compose(vals[par], a)
+            else:
+                k = kins[par]
+                pose, Jp_, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, a)
+            vals[name] = pose
+            if with_jac:
+                D = Jr @ jacs[a_name]
+                jacs[name] = D + Jp_ @ jacs[par]
+        return vals, jacs, kins
+
+    def _build_plan(self) -> dict:
+        """What :meth:`values` precomputes: constants from one from-scratch evaluation."""
+        vals, jacs, kins = self._values_generic(np.zeros(self.n_free), with_jac=True)
+
+        def ro(a):
+            a.setflags(write=False)
+            return a
+
+        const = {n for n in self.subset if self._is_constant(n)}
+        direct, adef = [], []
+        for name in self._order:
+            m = self.maps[name]
+            if m.kind == "A-def":
+                continue
+            if name in const:
+                direct.append((name, ro(vals[name]), ro(jacs[name]), None, None, None, None))
+            else:
+                free = m.idx >= 0
+                direct.append((name, None, None, m.const, np.nonzero(free)[0], m.idx[free], ro(self._dconst[name])))
+        for name in self._order:
+            m = self.maps[name]
+            if m.kind != "A-def":
+                continue
+            if name in const:
+                adef.append((name, ro(vals[name]), ro(jacs[name]), None, None, None, None, None, None))
+                continue
+            c = m.define
+            frame = c.params["frame"]
+            if frame.kind == "table":
+                P, R, _ = table_frame_constants(frame.pose)
+                # d pose / d x = J_rel @ (d a / d x): both constant
+                adef.append((name, None, None, "table", c.variables[1], None, P, R, ro(jacs[name])))
+            else:
+                adef.append((name, None, None, frame.kind, c.variables[1], c.variables[frame.arg], None, None, None))
+        qn = self._q_names
+        # robot_kins is batch-invariant below 32 configurations (_spheres_from_frames switches
+        # algorithm at 32): split off the constant ones only then
+        cq = [q for q in qn if q in const] if len(qn) < 32 else []
+        free_q = [q for q in qn if q not in cq]
+        bases = dict(zip(qn, self._q_bases))
+        return {"direct": direct, "adef": adef, "const_kins": {q: kins[q] for q in cq},
+                "free_q": free_q, "free_q_bases": [bases[q] for q in free_q]}
+
+    def _values_generic(self, x: np.ndarray, with_jac: bool = True):
+        """:meth:`values` computed from scratch (run once, by :meth:`_build_plan`)."""
         vals: dict[str, np.ndarray] = {}
         jacs: dict[str, np.ndarray] = {}
         kins: dict[str, RobotKin] = {}
@@ -364,7 +463,7 @@ class ReducedProblem:
             a_name = c.variables[1]
             a = vals[a_name]
             if frame.kind == "table":
-                pose, _, Jr = geo.compose(np.asarray(frame.pose), a)
+                pose, _, Jr = geo.compose(table_frame_constants(frame.pose)[0], a)
                 Jpar = None
             elif frame.kind == "object":
                 pname = c.variables[frame.arg]
@@ -417,18 +516,20 @@ class ReducedProblem:
         Jin = np.zeros((self.n_in, self.n_free))
         ie = ii = 0
         for c in self._loop_rows:
-            h, blocks = c.evaluate(self._args(c, vals, kins))
-            if c.type == "PoseDiff":
-                h = h[4:]
-                blocks = [b[4:] if b is not None else None for b in blocks]
+            if c.type == "PoseDiff":  # gripper: only the upright rows remain (they depend on q only)
+                q = c.variables[c.params["frame"].arg]
+                h, Jq = posediff_upright_rows(c, kins[q])
+                J = np.zeros((3, self.n_free))
+                J += Jq @ jacs[q]
                 ne = 2
             else:
+                h, blocks = c.evaluate(self._args(c, vals, kins))
                 ne = c.n_eq
-            J = np.zeros((len(h), self.n_free))
-            for u, b in zip(c.variables, blocks):
-                if b is None:
-                    continue
-                J += b @ jacs[u]
+                J = np.zeros((len(h), self.n_free))
+                for u, b in zip(c.variables, blocks):
+                    if b is None:
+                        continue
+                    J += b @ jacs[u]
             if ne:
                 heq[ie:ie + ne] = h[:ne]
                 Jeq[ie:ie + ne] = J[:ne]
