@@ -21,6 +21,8 @@ import numpy as np
 
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # d Rz / d yaw = S Rz
 _EYE4 = np.eye(4)
+_AXIS_OFFSET = np.array([0.5 * np.pi * j for _ in (0, 1) for j in range(2)])  # box_box_gap_batch
+_AXIS_OWNER = np.array([0, 0, 1, 1])
 _ZERO44 = np.zeros((4, 4))
 # shared read-only Jacobians of pose_residual (an in-place write raises instead of corrupting them)
 _EYE4_RO = np.eye(4)
@@ -279,38 +281,40 @@ def sphere_box_min(centers: np.ndarray, radius: np.ndarray, valid: np.ndarray, b
 
 def box_box_gap_batch(p1: np.ndarray, h1: np.ndarray, p2: np.ndarray, h2: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vectorised :func:`box_box_gap` over rows: ``p_i`` (N,4), ``h_i`` (N,3)."""
+    """Vectorised :func:`box_box_gap` over rows: ``p_i`` (N,4), ``h_i`` (N,3).
+
+    The four planar axes (both edge directions of each box) are columns of one (N,4) array;
+    each element goes through the same operations as in :func:`box_box_gap`.
+    """
     N = p1.shape[0]
     d = p2[:, :2] - p1[:, :2]
     gaps = np.empty((N, 5))
     G1 = np.zeros((N, 5, 4))
     G2 = np.zeros((N, 5, 4))
-    k = 0
-    for owner in (0, 1):
-        base = p1[:, 3] if owner == 0 else p2[:, 3]
-        for j in range(2):
-            alpha = base + 0.5 * np.pi * j
-            ca, sa = np.cos(alpha), np.sin(alpha)
-            proj = ca * d[:, 0] + sa * d[:, 1]
-            sproj = np.where(proj >= 0, 1.0, -1.0)
-            gap = np.abs(proj)
-            dgap_dalpha = sproj * (-sa * d[:, 0] + ca * d[:, 1])
-            dpsi = []
-            for pi, hi in ((p1, h1), (p2, h2)):
-                beta = alpha - pi[:, 3]
-                cb, sb = np.cos(beta), np.sin(beta)
-                gap = gap - (hi[:, 0] * np.abs(cb) + hi[:, 1] * np.abs(sb))
-                fp = -hi[:, 0] * np.sign(cb) * sb + hi[:, 1] * np.sign(sb) * cb
-                dgap_dalpha = dgap_dalpha - fp
-                dpsi.append(fp)
-            gaps[:, k] = gap
-            G2[:, k, 0] = sproj * ca
-            G2[:, k, 1] = sproj * sa
-            G1[:, k, 0] = -sproj * ca
-            G1[:, k, 1] = -sproj * sa
-            G1[:, k, 3] = dpsi[0] + (dgap_dalpha if owner == 0 else 0.0)
-            G2[:, k, 3] = dpsi[1] + (dgap_dalpha if owner == 1 else 0.0)
-            k += 1
+    y1, y2 = p1[:, 3], p2[:, 3]
+    alpha = np.stack([y1, y1, y2, y2], axis=1) + _AXIS_OFFSET  # axis angles (N,4)
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    d0, d1 = d[:, 0:1], d[:, 1:2]
+    proj = ca * d0 + sa * d1
+    sproj = np.where(proj >= 0, 1.0, -1.0)
+    gap = np.abs(proj)
+    dgap_dalpha = sproj * (-sa * d0 + ca * d1)
+    dpsi = []
+    for yaw, hi in ((y1, h1), (y2, h2)):
+        beta = alpha - yaw[:, None]
+        cb, sb = np.cos(beta), np.sin(beta)
+        hx, hy = hi[:, 0:1], hi[:, 1:2]
+        gap = gap - (hx * np.abs(cb) + hy * np.abs(sb))
+        fp = -hx * np.sign(cb) * sb + hy * np.sign(sb) * cb
+        dgap_dalpha = dgap_dalpha - fp
+        dpsi.append(fp)
+    gaps[:, :4] = gap
+    G2[:, :4, 0] = sproj * ca
+    G2[:, :4, 1] = sproj * sa
+    G1[:, :4, 0] = -sproj * ca
+    G1[:, :4, 1] = -sproj * sa
+    G1[:, :4, 3] = dpsi[0] + np.where(_AXIS_OWNER == 0, dgap_dalpha, 0.0)
+    G2[:, :4, 3] = dpsi[1] + np.where(_AXIS_OWNER == 1, dgap_dalpha, 0.0)
     dz = p2[:, 2] - p1[:, 2]
     sz = np.where(dz >= 0, 1.0, -1.0)
     gaps[:, 4] = np.abs(dz) - h1[:, 2] - h2[:, 2]

@@ -280,6 +280,7 @@ class ReducedProblem:
         self._sb = sb
         self._bb = bb
         self._sb_q = sorted({c.variables[0] for c in sb})
+        self._sb_Dq: np.ndarray | None = None
         self._sb_qi = np.array([self._sb_q.index(c.variables[0]) for c in sb], dtype=int)
         self._sb_box_var = [c.variables[1] if c.subtype == "robot-object" else None for c in sb]
         self._sb_box_const = np.array([np.zeros(4) if c.subtype == "robot-object" else np.asarray(c.params["box"])
@@ -551,7 +552,9 @@ class ReducedProblem:
             d, si, gc, gb = geo.sphere_box_min(centers, _SPHERE_R, self._sb_mask, box, self._sb_half)
             Jc = np.stack([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
             vq = np.einsum("nk,nkj->nj", gc, Jc)
-            Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]  # (N,7,n)
+            Dq = self._sb_Dq  # (N,7,n): d q / d x is constant
+            if Dq is None:
+                Dq = self._sb_Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]
             J = -np.einsum("nj,njm->nm", vq, Dq)
             for r, v in enumerate(self._sb_box_var):
                 if v is not None:
