@@ -22,7 +22,7 @@ Every constraint is ``h_eq(x) = 0`` (first ``n_eq`` rows) and ``h_in(x) <= 0`` (
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence
+from typing import Iterable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -71,9 +71,9 @@ class Variable:
     cls: str  # one of VARIABLE_CLASSES
 
 
-@dataclass(frozen=True)
-class RobotKin:
-    """A robot configuration with its kinematics (computed once per evaluation)."""
+class RobotKin(NamedTuple):
+    """A robot configuration with its kinematics (computed once per evaluation; a named tuple,
+    because thousands are made per solve)."""
 
     q: np.ndarray
     p: np.ndarray
@@ -89,11 +89,12 @@ def robot_kin(q: np.ndarray, base: np.ndarray) -> RobotKin:
     return RobotKin(q, p[0], R[0], Jp[0], Jw[0], c[0], Jc[0])
 
 
-def robot_kins(qs: list[np.ndarray], bases: list[np.ndarray]) -> list[RobotKin]:
+def robot_kins(qs: list[np.ndarray], bases: list[np.ndarray] | np.ndarray) -> list[RobotKin]:
     """:func:`robot_kin` for several configurations in one batched forward pass."""
     if not qs:
         return []
-    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.stack(qs), np.stack(bases))
+    b = bases if isinstance(bases, np.ndarray) else np.stack(bases)  # (B, 4, 4) or a list of (4, 4)
+    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.stack(qs), b)
     return [RobotKin(q, p[i], R[i], Jp[i], Jw[i], c[i], Jc[i]) for i, q in enumerate(qs)]
 
 
@@ -218,20 +219,26 @@ def _eval_box(c: Constraint, args):
 
 def _box_violation(c: Constraint, x: np.ndarray) -> float:
     """``max`` of :func:`_eval_box`'s rows (``|h|`` for the fixed components, else ``max(h, 0)``)."""
-    lo, hi = (np.asarray(b, dtype=float) for b in c.bounds())
-    x = np.asarray(x, dtype=float)
-    eq = lo == hi
-    worst = 0.0
-    if eq.any():
-        d = x[eq] - lo[eq]
+    pre = c.params.get("_box_violation")
+    if pre is None:  # derived from the constraint's own bounds only, so caching it in params is safe
+        lo, hi = (np.asarray(b, dtype=float) for b in c.bounds())
+        eq = lo == hi
         ang = np.asarray(c.params.get("angular", [False] * len(lo)), dtype=bool)[eq]
-        if ang.any():
+        ne = ~eq
+        pre = c.params["_box_violation"] = (eq if eq.any() else None, lo[eq], ang if ang.any() else None,
+                                            ne if ne.any() else None, hi[ne], lo[ne])
+    eq, lo_eq, ang, ne, hi_ne, lo_ne = pre
+    x = np.asarray(x, dtype=float)
+    worst = 0.0
+    if eq is not None:
+        d = x[eq] - lo_eq
+        if ang is not None:
             d = np.where(ang, geo.wrap(d), d)
         worst = float(np.max(np.abs(d)))
-    ne = ~eq
-    if ne.any():
+    if ne is not None:
         with np.errstate(invalid="ignore"):
-            worst = max(worst, float(np.max(np.maximum(x[ne] - hi[ne], lo[ne] - x[ne]))))
+            xn = x[ne]
+            worst = max(worst, float(np.max(np.maximum(xn - hi_ne, lo_ne - xn))))
     return worst
 
 

@@ -248,7 +248,9 @@ class ReducedProblem:
         self._const_checked = False
         self.n_eq = 0
         self.n_in = 0
+        self._const_memo: dict[str, bool] = {}
         const_vars = {n for n in self.subset if self._is_constant(n)}
+        self._const_vars = const_vars
         self._const_rows: list[Constraint] = []
         for c in kept:
             if all(u in const_vars for u in c.variables):
@@ -290,6 +292,11 @@ class ReducedProblem:
                          else np.zeros((0, rb.PANDA_SPHERES.num_spheres), dtype=bool))
         self._bb_v1 = [c.variables[0] for c in bb]
         self._bb_v2 = [c.variables[1] if c.subtype == "object-object" else None for c in bb]
+        # rows whose second box is a variable: (row, variable), and the row indices as an array
+        self._sb_box_rows = [(r, v) for r, v in enumerate(self._sb_box_var) if v is not None]
+        self._sb_box_rows_a = np.array([r for r, _ in self._sb_box_rows], dtype=int)
+        self._bb_rows2 = [(r, v) for r, v in enumerate(self._bb_v2) if v is not None]
+        self._bb_rows2_a = np.array([r for r, _ in self._bb_rows2], dtype=int)
         self._bb_const2 = np.array([np.zeros(4) if c.subtype == "object-object" else np.asarray(c.params["box"])
                                     for c in bb]).reshape(len(bb), 4)
         self._bb_h1 = np.array([np.asarray(c.params["half1"]) for c in bb]).reshape(len(bb), 3)
@@ -301,6 +308,7 @@ class ReducedProblem:
         if not need:
             return
         vals, _, _ = self.values(np.zeros(self.n_free), with_jac=False)
+        shoulders: dict[str, np.ndarray] = {}
         keep = []
         for c in self.rows:
             if c.type == "Collision" and c.subtype in ("robot-object", "robot-table"):
@@ -312,7 +320,10 @@ class ReducedProblem:
                 else:
                     box = np.asarray(c.params["box"])
                 half = np.asarray(c.params["half"])
-                sh = rb.shoulder_point(self.nlp.bases[self.nlp.variable(c.variables[0]).entity])
+                ent = self.nlp.variable(c.variables[0]).entity
+                sh = shoulders.get(ent)
+                if sh is None:
+                    sh = shoulders[ent] = rb.shoulder_point(self.nlp.bases[ent])
                 d = _point_box_distance(sh, box, -half, half)
                 if d > SPHERE_ENVELOPE + COLLISION_MARGIN:
                     self.n_pruned += 1
@@ -321,11 +332,16 @@ class ReducedProblem:
         self.rows = keep
 
     # ------------------------------------------------------------------------------------
-    def _is_constant(self, n: str, _memo: dict | None = None) -> bool:
-        m = self.maps[n]
-        if m.kind != "A-def":
-            return bool(np.all(m.idx < 0))
-        return all(self._is_constant(u) for u in m.define.variables[1:])
+    def _is_constant(self, n: str) -> bool:
+        hit = self._const_memo.get(n)
+        if hit is None:
+            m = self.maps[n]
+            if m.kind != "A-def":
+                hit = bool(np.all(m.idx < 0))
+            else:
+                hit = all(self._is_constant(u) for u in m.define.variables[1:])
+            self._const_memo[n] = hit
+        return hit
 
     @staticmethod
     def _row_counts(c: Constraint) -> tuple[int, int]:
@@ -396,7 +412,7 @@ class ReducedProblem:
             a.setflags(write=False)
             return a
 
-        const = {n for n in self.subset if self._is_constant(n)}
+        const = self._const_vars
         direct, adef = [], []
         for name in self._order:
             m = self.maps[name]
@@ -429,7 +445,7 @@ class ReducedProblem:
         free_q = [q for q in qn if q not in cq]
         bases = dict(zip(qn, self._q_bases))
         return {"direct": direct, "adef": adef, "const_kins": {q: kins[q] for q in cq},
-                "free_q": free_q, "free_q_bases": [bases[q] for q in free_q]}
+                "free_q": free_q, "free_q_bases": np.array([bases[q] for q in free_q]).reshape(-1, 4, 4)}
 
     def _values_generic(self, x: np.ndarray, with_jac: bool = True):
         """:meth:`values` computed from scratch (run once, by :meth:`_build_plan`)."""
@@ -546,9 +562,8 @@ class ReducedProblem:
             ks = [kins[q] for q in self._sb_q]
             centers = np.stack([k.centers for k in ks])[self._sb_qi]
             box = self._sb_box_const.copy()
-            for r, v in enumerate(self._sb_box_var):
-                if v is not None:
-                    box[r] = vals[v]
+            if self._sb_box_rows:
+                box[self._sb_box_rows_a] = np.stack([vals[v] for _, v in self._sb_box_rows])
             d, si, gc, gb = geo.sphere_box_min(centers, _SPHERE_R, self._sb_mask, box, self._sb_half)
             Jc = np.stack([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
             vq = np.einsum("nk,nkj->nj", gc, Jc)
@@ -556,9 +571,8 @@ class ReducedProblem:
             if Dq is None:
                 Dq = self._sb_Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]
             J = -np.einsum("nj,njm->nm", vq, Dq)
-            for r, v in enumerate(self._sb_box_var):
-                if v is not None:
-                    J[r] -= gb[r] @ jacs[v]
+            for r, v in self._sb_box_rows:
+                J[r] -= gb[r] @ jacs[v]
             hin[ii:ii + N] = m - d
             Jin[ii:ii + N] = J
             ii += N
@@ -566,15 +580,13 @@ class ReducedProblem:
             N = len(self._bb)
             p1 = np.stack([vals[v] for v in self._bb_v1])
             p2 = self._bb_const2.copy()
-            for r, v in enumerate(self._bb_v2):
-                if v is not None:
-                    p2[r] = vals[v]
+            if self._bb_rows2:
+                p2[self._bb_rows2_a] = np.stack([vals[v] for _, v in self._bb_rows2])
             g, g1, g2 = geo.box_box_gap_batch(p1, self._bb_h1, p2, self._bb_h2)
             D1 = np.stack([jacs[v] for v in self._bb_v1])
             J = -np.einsum("nk,nkm->nm", g1, D1)
-            for r, v in enumerate(self._bb_v2):
-                if v is not None:
-                    J[r] -= g2[r] @ jacs[v]
+            for r, v in self._bb_rows2:
+                J[r] -= g2[r] @ jacs[v]
             hin[ii:ii + N] = m - g
             Jin[ii:ii + N] = J
             ii += N
