@@ -113,3 +113,62 @@ def bench_infer(run_dir, data_dir, split: str = "train", repeats: int = 5, batch
     return {"run": str(run_dir), "model": config.model, "split": split, "n_nlps": n, "batch_size": batch_size,
             "threads": int(threads), "repeats": int(repeats), "median_s": med,
             "nlps_per_s": n / med if med > 0 else None}
+
+
+def bench_generate(preset: str = "paper", limit: int = 32, workers: int = 2, seed: int = 0,
+                   splits: list[str] | None = None, out=None) -> dict:
+    """Generation throughput of a preset, measured on its first NLPs, and the projected wall time.
+
+    Generates the first ``limit`` NLPs of each split (whole shards, exactly the NLPs the full run
+    makes first) into ``out`` (default: a temporary folder, deleted afterwards) with ``workers``
+    processes.  Per split: ``core_s_per_nlp`` = the shards' wall times in their worker processes
+    (generation, labelling, writing; one core each) over the NLPs, and ``nlps_per_core_minute``.
+    ``projection`` scales each split's cost to the preset's full size: ``core_s`` in all, and the
+    wall time on ``workers`` processes, ideal (``core_s / workers``) and at the parallel
+    efficiency measured in this run (core-seconds over ``workers`` x wall).
+    """
+    import json
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from .errors import UserError
+    from .generate import generate
+    from .presets import SPLITS, get_preset
+
+    p = get_preset(preset)
+    splits = list(splits or SPLITS)
+    tmp = None
+    if out is None:
+        tmp = Path(tempfile.mkdtemp(prefix="fnlp-bench-gen-"))
+        folder = tmp
+    else:
+        folder = Path(out)
+        if folder.exists() and any(folder.iterdir()):
+            raise UserError(f"{folder} is not empty; a throughput benchmark needs a fresh folder (or omit --out)")
+    try:
+        t0 = time.perf_counter()
+        generate(p.name, splits, folder, seed=seed, workers=workers, limit=limit)
+        wall = time.perf_counter() - t0
+        per_split, core_total = {}, 0.0
+        for s in splits:
+            n, core = 0, 0.0
+            for marker in sorted((folder / "shards").glob(f"{s}-*.done.json")):
+                info = json.loads(marker.read_text())
+                n += int(info["indices"][1]) - int(info["indices"][0])
+                core += float(info["wall_s"])
+            core_total += core
+            per_split[s] = {"nlps": n, "core_s": core, "core_s_per_nlp": core / n if n else None,
+                            "nlps_per_core_minute": 60.0 * n / core if core > 0 else None,
+                            "preset_nlps": p.split(s).n}
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    eff = core_total / (workers * wall) if wall > 0 else None
+    proj = sum(v["core_s_per_nlp"] * v["preset_nlps"] for v in per_split.values() if v["core_s_per_nlp"])
+    return {
+        "benchmark": "generate", "preset": p.name, "limit": int(limit), "workers": int(workers), "seed": int(seed),
+        "wall_s": wall, "core_s": core_total, "parallel_efficiency": eff, "splits": per_split,
+        "projection": {"core_s": proj, "wall_h_ideal": proj / workers / 3600.0,
+                       "wall_h_at_measured_efficiency": (proj / workers / eff / 3600.0) if eff else None},
+    }

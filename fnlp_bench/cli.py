@@ -253,6 +253,21 @@ def bench_extract(n: int = typer.Option(50, "--n", min=1, help="Random infeasibl
     _emit(run(n=n, seed=seed, max_mis=max_mis))
 
 
+@bench_app.command("generate")
+def bench_generate(preset: str = typer.Option("paper", help="Dataset preset (tiny | quick | paper or a versioned name)."),
+                   limit: int = typer.Option(32, "--limit", min=1, help="First N NLPs of each split (whole shards)."),
+                   workers: int = typer.Option(2, min=1, help="Worker processes."),
+                   split: str = typer.Option("all", help="train | blocks | robots | actions | all"),
+                   seed: int = typer.Option(0), out: Path = typer.Option(None, help="Keep the data here (an empty "
+                                                                                   "or new folder); default: a temporary folder")) -> None:
+    """Generation throughput (core-s per NLP, NLPs per core-minute) on a preset's first NLPs; projected wall time."""
+    from .benchmarks import bench_generate as run
+    from .presets import SPLITS
+
+    splits = list(SPLITS) if split == "all" else [split]
+    _emit(run(preset=preset, limit=limit, workers=workers, seed=seed, splits=splits, out=out))
+
+
 @bench_app.command("infer")
 def bench_infer(run: Path = typer.Option(..., "--run", help="Run folder written by fnlp-bench train."),
                 data: Path = typer.Option(Path("data/quick"), "--data", help="Dataset folder."),

@@ -187,3 +187,22 @@ def test_labels_of_a_released_preset_are_unchanged():
         rec, _ = make_record(preset, ref["split"], r["index"], ref["seed"])
         got = {k: rec["labelling"][k] for k in r["labelling"]}
         assert (rec["feasible"], rec["mis"], got) == (r["feasible"], r["mis"], r["labelling"]), rec["nlp_id"]
+
+
+def test_bench_generate_counts_the_prefix_and_projects_the_preset(reference, tmp_path):
+    from fnlp_bench.benchmarks import bench_generate
+
+    out = tmp_path / "bench"
+    r = bench_generate("tiny", limit=2, workers=1, splits=[SPLIT], out=out)
+    s = r["splits"][SPLIT]
+    assert s["nlps"] == 3 and s["preset_nlps"] == 6  # one whole shard of 3
+    done = json.loads((out / "shards" / "train-00000.done.json").read_text())
+    assert s["core_s"] == pytest.approx(done["wall_s"])
+    assert s["core_s_per_nlp"] == pytest.approx(done["wall_s"] / 3)
+    assert r["projection"]["core_s"] == pytest.approx(6 * s["core_s_per_nlp"])
+    assert r["projection"]["wall_h_ideal"] == pytest.approx(r["projection"]["core_s"] / 3600)
+    # the data are the preset's first shard, byte for byte
+    ref = _data_shas(reference)
+    assert all(ref[f] == h for f, h in _data_shas(out).items() if f.startswith("shards/"))
+    with pytest.raises(UserError, match="not empty"):
+        bench_generate("tiny", limit=2, workers=1, splits=[SPLIT], out=out)
