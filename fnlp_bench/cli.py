@@ -370,6 +370,8 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
           patience: int = typer.Option(15, min=1),
           augment: str = typer.Option(None, help="none | se2 (random planar rigid motions of each training "
                                                  "scene; GNN only).  Default: se2 for gnn, none otherwise."),
+          messages: str = typer.Option("type", help="GNN: one Message network per constraint type, or per "
+                                                    "subtype (type/subtype: Kin/pick, Collision/robot-object, ...)."),
           progress: bool = typer.Option(True)) -> None:
     """Train a model on the dataset's train split (early stopping on its validation part)."""
     from .train import TrainConfig, default_augment, train as run
@@ -378,7 +380,7 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
     _check_data(data)
     out = out or Path("runs") / f"{model}-seed{seed}"
     cfg = TrainConfig(model=model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
-                      batch_size=batch_size, patience=patience,
+                      batch_size=batch_size, patience=patience, messages=messages,
                       augment=augment if augment is not None else default_augment(model))
     res = run(cfg, data, out, progress=progress)
     _emit({k: v for k, v in res.items() if k != "history"})

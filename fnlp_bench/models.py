@@ -50,7 +50,7 @@ from .errors import UserError
 from .nlp import FEATURE_DIM
 
 __all__ = [
-    "EDGE_ARITY", "MODEL_NAMES", "GNN", "MLP", "MLPSeq", "build_model", "count_parameters",
+    "EDGE_ARITY", "SUBTYPE_EDGE_ARITY", "CONSTRAINT_SUBTYPES", "edge_key", "MODEL_NAMES", "GNN", "MLP", "MLPSeq", "build_model", "count_parameters",
     "mlp_inputs", "MLPData", "MLPBatch", "entity_descriptor",
     "ENTITY_DIM", "ACTION_DIM", "SCENE_DIM", "Z_TILDE_DIM", "MAX_OBJECTS", "MAX_ROBOTS", "MAX_TABLES",
     "MAX_ACTIONS", "VERBS",
@@ -58,6 +58,20 @@ __all__ = [
 
 #: widths of the non-unary constraint types (HDF5 ``edges/<Type>``), in message-network order
 EDGE_ARITY: dict[str, int] = {"Equal": 2, "Kin": 4, "PoseDiff": 3, "Collision": 2}
+#: subtypes of the non-unary constraint types (``fnlp_bench.nlp.build_nlp``)
+CONSTRAINT_SUBTYPES: dict[str, tuple[str, ...]] = {
+    "Equal": ("",), "Kin": ("handover", "pick", "place"), "PoseDiff": ("gripper", "object", "table"),
+    "Collision": ("object-object", "robot-object", "robot-robot")}
+
+
+def edge_key(ctype: str, subtype: str) -> str:
+    """Message-network key of a (type, subtype) pair: ``Kin/pick``; a type without subtypes keeps its name."""
+    return f"{ctype}/{subtype}" if subtype else ctype
+
+
+#: ``edge_arity`` of a GNN with one Message network per (type, subtype) (``TrainConfig.messages="subtype"``)
+SUBTYPE_EDGE_ARITY: dict[str, int] = {edge_key(t, s): EDGE_ARITY[t] for t, subs in CONSTRAINT_SUBTYPES.items()
+                                      for s in subs}
 MODEL_NAMES = ("gnn", "mlp", "mlp-seq")
 
 VERBS = ("pick", "place", "handover")

@@ -77,14 +77,17 @@ class FNLPDataset(Dataset):
     """Per-NLP graphs from one HDF5 cache file.
 
     ``in_memory=True`` loads every array once (fast for small caches); otherwise each item reads
-    its slices from the file, which is opened lazily in each worker process.
+    its slices from the file, which is opened lazily in each worker process.  ``by_subtype=True``
+    keys each graph's edges by ``type/subtype`` (``Kin/pick``; a type without subtypes keeps its
+    name), for a GNN with one Message network per subtype.
     """
 
-    def __init__(self, path: Path | str, in_memory: bool = False) -> None:
+    def __init__(self, path: Path | str, in_memory: bool = False, by_subtype: bool = False) -> None:
         import h5py
 
         self.path = Path(path)
         self.in_memory = in_memory
+        self.by_subtype = by_subtype
         if not self.path.is_file():
             raise UserError(f"HDF5 cache {self.path} not found; write it with fnlp-bench generate")
         try:
@@ -107,6 +110,9 @@ class FNLPDataset(Dataset):
                 if in_memory:
                     self._mem = {k: f[k][()] for k in _NODE_ARRAYS}
                     self._mem.update({f"edges/{t}": f["edges"][t]["index"][()] for t in self.edge_types})
+                    if by_subtype:
+                        self._mem.update({f"edges/{t}/subtype": f["edges"][t]["subtype"][()]
+                                          for t in self.edge_types})
         except UserError:
             raise
         except Exception as e:  # noqa: BLE001
@@ -149,7 +155,15 @@ class FNLPDataset(Dataset):
             a, b = int(self._edge_offsets[t][i]), int(self._edge_offsets[t][i + 1])
             idx = torch.from_numpy(self._read(f"edges/{t}/index" if self._mem is None else f"edges/{t}", a, b)
                                    .astype(np.int64))
-            edges[t] = torch.where(idx >= 0, idx - lo, idx)
+            idx = torch.where(idx >= 0, idx - lo, idx)
+            if not self.by_subtype:
+                edges[t] = idx
+                continue
+            codes = self._read(f"edges/{t}/subtype", a, b)
+            for k, sub in enumerate(self.edge_subtypes[t]):
+                sel = np.flatnonzero(codes == k)
+                if len(sel):
+                    edges[f"{t}/{sub}" if sub else t] = idx[torch.from_numpy(sel)]
         return Graph(
             x=torch.from_numpy(np.ascontiguousarray(self._read("features", lo, hi), dtype=np.float32)),
             y=torch.from_numpy(self._read("y", lo, hi).astype(np.float32)),

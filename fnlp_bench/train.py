@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from .errors import UserError
-from .models import EDGE_ARITY, MAX_ACTIONS, MLPBatch, MLPData, build_model, count_parameters
+from .models import EDGE_ARITY, MAX_ACTIONS, SUBTYPE_EDGE_ARITY, edge_key, MLPBatch, MLPData, build_model, count_parameters
 
 __all__ = ["TrainConfig", "train", "tune", "load_model", "load_source", "forward", "split_train_val",
            "weighted_bce", "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME"]
@@ -79,7 +79,12 @@ class TrainConfig:
     max_actions: int = MAX_ACTIONS
     """MLP baselines: padded length of the action sequence."""
     edge_arity: dict = field(default_factory=lambda: dict(EDGE_ARITY))
-    """GNN: argument count per non-unary constraint type (fixed, so every split fits the model)."""
+    """GNN: argument count per message-network key (fixed, so every split fits the model); keys are
+    constraint types, or ``type/subtype`` (:data:`fnlp_bench.models.SUBTYPE_EDGE_ARITY`) with
+    ``messages="subtype"``."""
+    messages: str = "type"
+    """GNN: one ``Message`` network per constraint ``type`` (``Collision``, ...) or per ``subtype``
+    (``Collision/robot-object``, ``Kin/pick``, ...: one per mathematical function, paper §III-C)."""
     grad_clip: float = 5.0
     """Gradient-norm clip (0 = none)."""
     augment: str = "none"
@@ -87,6 +92,12 @@ class TrainConfig:
     rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`)."""
     device: str = "cpu"
     """torch device."""
+
+    def __post_init__(self) -> None:
+        if self.messages not in ("type", "subtype"):
+            raise UserError(f"messages must be 'type' or 'subtype', got {self.messages!r}")
+        if self.messages == "subtype" and self.edge_arity == EDGE_ARITY:
+            self.edge_arity = dict(SUBTYPE_EDGE_ARITY)
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TrainConfig":
@@ -116,11 +127,14 @@ class _GraphSource:
     def __init__(self, path: Path, arity: Mapping[str, int]) -> None:
         from .torchdata import FNLPDataset, collate_graphs
 
-        ds = FNLPDataset(path, in_memory=True)
+        by_subtype = any("/" in k for k in arity)
+        ds = FNLPDataset(path, in_memory=True, by_subtype=by_subtype)
         for t, k in ds.edge_arity.items():
-            if t not in arity or k > arity[t]:
-                raise UserError(f"{path}: constraint type {t} with {k} variables does not fit the model's "
-                                f"edge_arity {dict(arity)}; set edge_arity in the training config")
+            keys = [edge_key(t, s) for s in ds.edge_subtypes[t]] if by_subtype else [t]
+            for key in keys:
+                if key not in arity or k > arity[key]:
+                    raise UserError(f"{path}: constraint type {key} with {k} variables does not fit the model's "
+                                    f"edge_arity {dict(arity)}; set edge_arity in the training config")
         self.graphs = [ds[i] for i in range(len(ds))]
         ds.close()
         self.nlp_ids = [g.nlp_id for g in self.graphs]

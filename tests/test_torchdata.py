@@ -146,3 +146,17 @@ def test_se2_transform_equals_features_of_the_moved_scene(seed):
     want = torch.from_numpy(b.features()).double()
     assert torch.allclose(got, want, atol=1e-6)
     assert not torch.allclose(got, torch.from_numpy(a.features()).double(), atol=1e-3)  # something moved
+
+
+@pytest.mark.parametrize("in_memory", [False, True])
+def test_by_subtype_keys_each_constraint_by_its_subtype(cache, in_memory):
+    path, recs = cache
+    ds = FNLPDataset(path, in_memory=in_memory, by_subtype=True)
+    for i, rec in enumerate(recs):
+        want: dict[str, list[list[int]]] = {}
+        for t, s, vs in zip(rec["constraints"]["type"], rec["constraints"]["subtype"], rec["constraints"]["variables"]):
+            if len(vs) > 1:
+                want.setdefault(f"{t}/{s}" if s else t, []).append(list(vs))
+        got = {k: [[v for v in row if v >= 0] for row in e.tolist()] for k, e in ds[i].edges.items()}
+        assert got == want  # same rows, file order, under type/subtype keys (Equal has none)
+    ds.close()

@@ -270,3 +270,19 @@ def test_bench_infer_reports_throughput_shape(data, tmp_path):
     assert b["n_nlps"] == len(recs["actions"]) and b["nlps_per_s"] > 0
     with pytest.raises(UserError, match="blocks.h5 not found"):
         bench_infer(tmp_path / "g", d, split="blocks")
+
+
+def test_gnn_with_one_message_network_per_subtype(data, tmp_path):
+    from fnlp_bench.models import SUBTYPE_EDGE_ARITY
+
+    d, _ = data
+    cfg = _fast("gnn", epochs=2, messages="subtype")
+    assert cfg.edge_arity == SUBTYPE_EDGE_ARITY and "Kin/pick" in cfg.edge_arity
+    run = tmp_path / "sub"
+    train(cfg, d, run, progress=False)
+    m, back = load_model(run)
+    assert back.messages == "subtype" and set(m.message) == set(SUBTYPE_EDGE_ARITY)
+    p = predict(m, back, d, "actions")
+    assert p and all(((v >= 0) & (v <= 1)).all() for v in p.values())
+    with pytest.raises(UserError, match="messages must be"):
+        TrainConfig(model="gnn", messages="per-type")
