@@ -128,6 +128,12 @@ class _VarMap:
     define: Constraint | None = None  # PoseDiff that defines an A
 
 
+def _ro(a: np.ndarray) -> np.ndarray:
+    """``a``, made read-only (shared between evaluations: an in-place write would raise)."""
+    a.setflags(write=False)
+    return a
+
+
 class ReducedProblem:
     """The solver-side problem of ``G[subset]`` (see the module docstring)."""
 
@@ -243,6 +249,7 @@ class ReducedProblem:
             visit(n)
         self._dconst: dict[str, np.ndarray] = {}
         self._plan: dict | None = None  # see values()
+        self._const_jacs: dict[str, np.ndarray] | None = None
         # constant rows
         self.rows: list[Constraint] = []
         self._const_checked = False
@@ -266,6 +273,8 @@ class ReducedProblem:
             self.n_in += ni
         self._cache_key: bytes | None = None
         self._cache_val = None
+        self._hcache_key: bytes | None = None
+        self._hcache_val = None
         self._build_groups()
 
     def _build_groups(self) -> None:
@@ -353,36 +362,39 @@ class ReducedProblem:
     def values(self, x: np.ndarray, with_jac: bool = True):
         """Values of every subgraph variable (and d value / d x, dense) at free vector ``x``.
 
-        Constant variables (no free component, and ``A``'s defined from constants only), their
-        Jacobians (zero), the kinematics of constant configurations and the constant Jacobians
-        of table-framed ``A``'s are computed once (:meth:`_build_plan`) and shared, read-only,
-        by every later call; the numbers are those of a from-scratch evaluation, bit for bit.
+        Constant variables (no free component, and ``A``'s defined from constants only), the
+        kinematics of constant configurations, and every Jacobian that does not depend on ``x``
+        (of the constants: zero; of the free components: a selection; of table-framed ``A``'s:
+        ``J_rel`` times a selection) are computed once (:meth:`_build_plan`, Jacobians on the first
+        call that asks for them) and shared, read-only, by every later call; the numbers are those
+        of a from-scratch evaluation, bit for bit.
         """
         plan = self._plan
         if plan is None:
             plan = self._plan = self._build_plan()
+        cj = None
+        if with_jac:
+            cj = self._const_jacs if self._const_jacs is not None else self._build_jac_plan()
         vals: dict[str, np.ndarray] = {}
         jacs: dict[str, np.ndarray] = {}
-        for name, cval, cjac, const, pos, src, D in plan["direct"]:
+        for name, cval, const, pos, src in plan["direct"]:
             if cval is not None:
                 vals[name] = cval
-                if with_jac:
-                    jacs[name] = cjac
-                continue
-            val = const.copy()
-            val[pos] = x[src]
-            vals[name] = val
+            else:
+                val = const.copy()
+                val[pos] = x[src]
+                vals[name] = val
             if with_jac:
-                jacs[name] = D
+                jacs[name] = cj[name]
         fq = plan["free_q"]
         free_k = dict(zip(fq, robot_kins([vals[q] for q in fq], plan["free_q_bases"])))
         ck = plan["const_kins"]
         kins: dict[str, RobotKin] = {q: ck[q] if q in ck else free_k[q] for q in self._q_names}
-        for name, cval, cjac, kind, a_name, par, P, R, D in plan["adef"]:
+        for name, cval, kind, a_name, par, P, R in plan["adef"]:
             if cval is not None:
                 vals[name] = cval
                 if with_jac:
-                    jacs[name] = cjac
+                    jacs[name] = cj[name]
                 continue
             a = vals[a_name]
             if kind == "table":
@@ -391,7 +403,7 @@ class ReducedProblem:
                 pose[3] = P[3] + a[3]
                 vals[name] = pose
                 if with_jac:
-                    jacs[name] = D
+                    jacs[name] = cj[name]
                 continue
             if kind == "object":
                 pose, Jp_, Jr = geo.compose(vals[par], a)
@@ -406,12 +418,7 @@ class ReducedProblem:
 
     def _build_plan(self) -> dict:
         """What :meth:`values` precomputes: constants from one from-scratch evaluation."""
-        vals, jacs, kins = self._values_generic(np.zeros(self.n_free), with_jac=True)
-
-        def ro(a):
-            a.setflags(write=False)
-            return a
-
+        vals, _, kins = self._values_generic(np.zeros(self.n_free), with_jac=False)
         const = self._const_vars
         direct, adef = [], []
         for name in self._order:
@@ -419,25 +426,24 @@ class ReducedProblem:
             if m.kind == "A-def":
                 continue
             if name in const:
-                direct.append((name, ro(vals[name]), ro(jacs[name]), None, None, None, None))
+                direct.append((name, _ro(vals[name]), None, None, None))
             else:
                 free = m.idx >= 0
-                direct.append((name, None, None, m.const, np.nonzero(free)[0], m.idx[free], ro(self._dconst[name])))
+                direct.append((name, None, m.const, np.nonzero(free)[0], m.idx[free]))
         for name in self._order:
             m = self.maps[name]
             if m.kind != "A-def":
                 continue
             if name in const:
-                adef.append((name, ro(vals[name]), ro(jacs[name]), None, None, None, None, None, None))
+                adef.append((name, _ro(vals[name]), None, None, None, None, None))
                 continue
             c = m.define
             frame = c.params["frame"]
             if frame.kind == "table":
                 P, R, _ = table_frame_constants(frame.pose)
-                # d pose / d x = J_rel @ (d a / d x): both constant
-                adef.append((name, None, None, "table", c.variables[1], None, P, R, ro(jacs[name])))
+                adef.append((name, None, "table", c.variables[1], None, P, R))
             else:
-                adef.append((name, None, None, frame.kind, c.variables[1], c.variables[frame.arg], None, None, None))
+                adef.append((name, None, frame.kind, c.variables[1], c.variables[frame.arg], None, None))
         qn = self._q_names
         # robot_kins is batch-invariant below 32 configurations (_spheres_from_frames switches
         # algorithm at 32): split off the constant ones only then
@@ -446,6 +452,18 @@ class ReducedProblem:
         bases = dict(zip(qn, self._q_bases))
         return {"direct": direct, "adef": adef, "const_kins": {q: kins[q] for q in cq},
                 "free_q": free_q, "free_q_bases": np.array([bases[q] for q in free_q]).reshape(-1, 4, 4)}
+
+    def _build_jac_plan(self) -> dict[str, np.ndarray]:
+        """The Jacobians that do not depend on ``x``, from one from-scratch evaluation."""
+        _, jacs, _ = self._values_generic(np.zeros(self.n_free), with_jac=True)
+        keep: dict[str, np.ndarray] = {}
+        for name, cval, *_ in self._plan["direct"]:
+            keep[name] = _ro(jacs[name])
+        for name, cval, kind, *_ in self._plan["adef"]:
+            if cval is not None or kind == "table":
+                keep[name] = _ro(jacs[name])
+        self._const_jacs = keep
+        return keep
 
     def _values_generic(self, x: np.ndarray, with_jac: bool = True):
         """:meth:`values` computed from scratch (run once, by :meth:`_build_plan`)."""
@@ -526,35 +544,56 @@ class ReducedProblem:
         key = x.tobytes()
         if key == self._cache_key:
             return self._cache_val
-        vals, jacs, kins = self.values(x)
+        out = self._evaluate(x, True)
+        self._cache_key, self._cache_val = key, out
+        return out
+
+    def residuals(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(h_eq, h_in) at ``x``: :meth:`evaluate`'s residuals (the same numbers), without Jacobians."""
+        key = x.tobytes()
+        if key == self._cache_key:
+            return self._cache_val[0], self._cache_val[2]
+        if key == self._hcache_key:
+            return self._hcache_val
+        heq, _, hin, _ = self._evaluate(x, False)
+        self._hcache_key, self._hcache_val = key, (heq, hin)
+        return heq, hin
+
+    def _evaluate(self, x: np.ndarray, with_jac: bool):
+        vals, jacs, kins = self.values(x, with_jac=with_jac)
         heq = np.empty(self.n_eq)
         hin = np.empty(self.n_in)
-        Jeq = np.zeros((self.n_eq, self.n_free))
-        Jin = np.zeros((self.n_in, self.n_free))
+        Jeq = np.zeros((self.n_eq, self.n_free)) if with_jac else None
+        Jin = np.zeros((self.n_in, self.n_free)) if with_jac else None
         ie = ii = 0
+        J = None
         for c in self._loop_rows:
             if c.type == "PoseDiff":  # gripper: only the upright rows remain (they depend on q only)
                 q = c.variables[c.params["frame"].arg]
                 h, Jq = posediff_upright_rows(c, kins[q])
-                J = np.zeros((3, self.n_free))
-                J += Jq @ jacs[q]
+                if with_jac:
+                    J = np.zeros((3, self.n_free))
+                    J += Jq @ jacs[q]
                 ne = 2
             else:
                 h, blocks = c.evaluate(self._args(c, vals, kins))
                 ne = c.n_eq
-                J = np.zeros((len(h), self.n_free))
-                for u, b in zip(c.variables, blocks):
-                    if b is None:
-                        continue
-                    J += b @ jacs[u]
+                if with_jac:
+                    J = np.zeros((len(h), self.n_free))
+                    for u, b in zip(c.variables, blocks):
+                        if b is None:
+                            continue
+                        J += b @ jacs[u]
             if ne:
                 heq[ie:ie + ne] = h[:ne]
-                Jeq[ie:ie + ne] = J[:ne]
+                if with_jac:
+                    Jeq[ie:ie + ne] = J[:ne]
                 ie += ne
             ni = len(h) - ne
             if ni:
                 hin[ii:ii + ni] = h[ne:]
-                Jin[ii:ii + ni] = J[ne:]
+                if with_jac:
+                    Jin[ii:ii + ni] = J[ne:]
                 ii += ni
         m = COLLISION_MARGIN
         if self._sb:
@@ -565,16 +604,17 @@ class ReducedProblem:
             if self._sb_box_rows:
                 box[self._sb_box_rows_a] = np.stack([vals[v] for _, v in self._sb_box_rows])
             d, si, gc, gb = geo.sphere_box_min(centers, _SPHERE_R, self._sb_mask, box, self._sb_half)
-            Jc = np.stack([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
-            vq = np.einsum("nk,nkj->nj", gc, Jc)
-            Dq = self._sb_Dq  # (N,7,n): d q / d x is constant
-            if Dq is None:
-                Dq = self._sb_Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]
-            J = -np.einsum("nj,njm->nm", vq, Dq)
-            for r, v in self._sb_box_rows:
-                J[r] -= gb[r] @ jacs[v]
             hin[ii:ii + N] = m - d
-            Jin[ii:ii + N] = J
+            if with_jac:
+                Jc = np.stack([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
+                vq = np.einsum("nk,nkj->nj", gc, Jc)
+                Dq = self._sb_Dq  # (N,7,n): d q / d x is constant
+                if Dq is None:
+                    Dq = self._sb_Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]
+                J = -np.einsum("nj,njm->nm", vq, Dq)
+                for r, v in self._sb_box_rows:
+                    J[r] -= gb[r] @ jacs[v]
+                Jin[ii:ii + N] = J
             ii += N
         if self._bb:
             N = len(self._bb)
@@ -583,19 +623,18 @@ class ReducedProblem:
             if self._bb_rows2:
                 p2[self._bb_rows2_a] = np.stack([vals[v] for _, v in self._bb_rows2])
             g, g1, g2 = geo.box_box_gap_batch(p1, self._bb_h1, p2, self._bb_h2)
-            D1 = np.stack([jacs[v] for v in self._bb_v1])
-            J = -np.einsum("nk,nkm->nm", g1, D1)
-            for r, v in self._bb_rows2:
-                J[r] -= g2[r] @ jacs[v]
             hin[ii:ii + N] = m - g
-            Jin[ii:ii + N] = J
+            if with_jac:
+                D1 = np.stack([jacs[v] for v in self._bb_v1])
+                J = -np.einsum("nk,nkm->nm", g1, D1)
+                for r, v in self._bb_rows2:
+                    J[r] -= g2[r] @ jacs[v]
+                Jin[ii:ii + N] = J
             ii += N
-        out = (heq, Jeq, hin, Jin)
-        self._cache_key, self._cache_val = key, out
-        return out
+        return heq, Jeq, hin, Jin
 
     def violation(self, x: np.ndarray) -> float:
-        heq, _, hin, _ = self.evaluate(x)
+        heq, hin = self.residuals(x)
         v = 0.0
         if len(heq):
             v = max(v, float(np.max(np.abs(heq))))
