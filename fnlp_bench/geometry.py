@@ -85,6 +85,26 @@ def pose_residual(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return r, _EYE4_RO, _NEG_EYE4_RO
 
 
+_FLIP = np.array([1.0, -1.0, -1.0])
+
+
+def _gripper_pose(p: np.ndarray, R: np.ndarray, rel: np.ndarray):
+    """The pose part of :func:`gripper_frame_pose`: ``(pose, R @ R_flip, offset, grasp x axis)``."""
+    M = R * _FLIP  # R @ R_flip
+    off = M @ rel[:3]
+    pose = np.empty(4)
+    pose[:3] = p + off
+    xg = R[:, 0]
+    theta = np.arctan2(xg[1], xg[0])
+    pose[3] = theta + rel[3]
+    return pose, M, off, xg
+
+
+def gripper_frame_pose_value(p: np.ndarray, R: np.ndarray, rel: np.ndarray) -> np.ndarray:
+    """:func:`gripper_frame_pose`'s pose alone (the same numbers, no Jacobians)."""
+    return _gripper_pose(p, R, rel)[0]
+
+
 def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndarray,
                        rel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose of an object held in a gripper, as ``(x, y, z, yaw)`` in the world frame.
@@ -97,13 +117,7 @@ def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndar
 
     Returns ``(pose, d pose / d q (4x7), d pose / d rel (4x4))``.
     """
-    M = R * np.array([1.0, -1.0, -1.0])  # R @ R_flip
-    off = M @ rel[:3]
-    pose = np.empty(4)
-    pose[:3] = p + off
-    xg = R[:, 0]
-    theta = np.arctan2(xg[1], xg[0])
-    pose[3] = theta + rel[3]
+    pose, M, off, xg = _gripper_pose(p, R, rel)
     Jq = np.empty((4, 7))
     # d off / d q_j = w_j x off
     Jq[:3] = Jp + cross_cols(Jw, off)

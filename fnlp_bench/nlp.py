@@ -185,6 +185,13 @@ class Constraint:
         fn = _EVALUATORS[self.type]
         return fn(self, args)
 
+    def residual(self, args: list) -> np.ndarray:
+        """:meth:`evaluate`'s residual alone: the same numbers, bit for bit, without Jacobians."""
+        fn = _RESIDUALS.get(self.type)
+        if fn is None:
+            return _EVALUATORS[self.type](self, args)[0]
+        return fn(self, args)
+
     def bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
         """For box-shaped unary constraints (Ref, Grasp, Pos): component bounds (lo, hi)."""
         if self.type in ("Ref", "Grasp", "Pos"):
@@ -307,6 +314,43 @@ def _eval_kin(c: Constraint, args):
     return r, full
 
 
+def _frame_pose(frame: Frame, args: list, rel: np.ndarray) -> np.ndarray:
+    """:func:`_frame_compose`'s pose alone."""
+    if frame.kind == "table":
+        return table_compose(frame.pose, rel)[0]
+    if frame.kind == "object":
+        return geo.compose(args[frame.arg], rel)[0]
+    k: RobotKin = args[frame.arg]
+    return geo.gripper_frame_pose_value(k.p, k.R, rel)
+
+
+def upright_values(kin: RobotKin) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`geometry.upright_downward`'s residuals alone."""
+    zg = kin.R[:, 2]
+    return zg[:2].copy(), np.array([zg[2] + 0.5])
+
+
+def _res_posediff(c: Constraint, args) -> np.ndarray:
+    frame: Frame = c.params["frame"]
+    r = geo.pose_residual(args[0], _frame_pose(frame, args, args[1]))[0]
+    if frame.kind == "gripper":
+        hu, hd = upright_values(args[frame.arg])
+        r = np.concatenate([r, hu, hd])
+    return r
+
+
+def _res_kin(c: Constraint, args) -> np.ndarray:
+    old: Frame = c.params["old"]
+    new: Frame = c.params["new"]
+    p_old = _frame_pose(old, args, args[0])
+    p_new = _frame_pose(new, args, args[1])
+    r = geo.pose_residual(p_new, p_old)[0]
+    if old.kind == "gripper":
+        hu, hd = upright_values(args[old.arg])
+        r = np.concatenate([r[:4], hu, hd])
+    return r
+
+
 def _sphere_mask(link_index: np.ndarray, exclude: Sequence[int]) -> np.ndarray:
     return ~np.isin(link_index, np.asarray(exclude, dtype=int))
 
@@ -417,6 +461,7 @@ _EVALUATORS = {
     "Kin": _eval_kin,
     "Collision": _eval_collision,
 }
+_RESIDUALS = {"PoseDiff": _res_posediff, "Kin": _res_kin}  # other types: evaluate()[0] (cheap or batched)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -617,7 +662,7 @@ class FactoredNLP:
                 worst = max(worst, _box_violation(c, values[c.variables[0]]))
                 continue
             args = [kins[u] if u.startswith("q[") else values[u] for u in c.variables]
-            h, _ = c.evaluate(args)
+            h = c.residual(args)
             if c.n_eq:
                 worst = max(worst, float(np.max(np.abs(h[: c.n_eq]))))
             if c.n_ineq:

@@ -41,7 +41,7 @@ from scipy.optimize import minimize
 from . import geometry as geo
 from . import robot as rb
 from .nlp import (COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation,
-                  posediff_upright_rows, robot_kins, table_frame_constants)
+                  posediff_upright_rows, robot_kins, table_frame_constants, upright_values)
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -570,11 +570,16 @@ class ReducedProblem:
         for c in self._loop_rows:
             if c.type == "PoseDiff":  # gripper: only the upright rows remain (they depend on q only)
                 q = c.variables[c.params["frame"].arg]
-                h, Jq = posediff_upright_rows(c, kins[q])
                 if with_jac:
+                    h, Jq = posediff_upright_rows(c, kins[q])
                     J = np.zeros((3, self.n_free))
                     J += Jq @ jacs[q]
+                else:
+                    h = np.concatenate(upright_values(kins[q]))
                 ne = 2
+            elif not with_jac:
+                h = c.residual(self._args(c, vals, kins))
+                ne = c.n_eq
             else:
                 h, blocks = c.evaluate(self._args(c, vals, kins))
                 ne = c.n_eq

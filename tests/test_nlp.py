@@ -171,6 +171,21 @@ def test_instances_cover_every_constraint_type():
 
 
 @pytest.mark.parametrize("seed,length", INSTANCES)
+def test_residual_is_evaluates_residual_bit_for_bit(seed, length):
+    """``Constraint.residual`` (no Jacobians; used by witness checks and the solver's violation
+    test) returns exactly the bytes of ``evaluate``'s residual, for every constraint."""
+    nlp = instance(seed, length)
+    rng = np.random.default_rng(2000 + seed)
+    for rep in range(3):
+        values = perturbed_values(nlp, rng)
+        for c in nlp.constraints:
+            args = make_args(nlp, c, [values[n].copy() for n in c.variables])
+            h = c.evaluate(args)[0]
+            r = c.residual(args)
+            assert r.dtype == h.dtype and r.shape == h.shape and r.tobytes() == h.tobytes(), c.name
+
+
+@pytest.mark.parametrize("seed,length", INSTANCES)
 def test_constraint_jacobians_match_finite_differences(seed, length):
     nlp = instance(seed, length)
     rng = np.random.default_rng(1000 + seed)
