@@ -94,7 +94,7 @@ def robot_kins(qs: list[np.ndarray], bases: list[np.ndarray] | np.ndarray) -> li
     if not qs:
         return []
     b = bases if isinstance(bases, np.ndarray) else np.stack(bases)  # (B, 4, 4) or a list of (4, 4)
-    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.stack(qs), b)
+    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.array(qs, dtype=float), b)
     return [RobotKin(q, p[i], R[i], Jp[i], Jw[i], c[i], Jc[i]) for i, q in enumerate(qs)]
 
 

@@ -604,18 +604,18 @@ class ReducedProblem:
         if self._sb:
             N = len(self._sb)
             ks = [kins[q] for q in self._sb_q]
-            centers = np.stack([k.centers for k in ks])[self._sb_qi]
+            centers = np.array([k.centers for k in ks])[self._sb_qi]
             box = self._sb_box_const.copy()
             if self._sb_box_rows:
-                box[self._sb_box_rows_a] = np.stack([vals[v] for _, v in self._sb_box_rows])
+                box[self._sb_box_rows_a] = np.array([vals[v] for _, v in self._sb_box_rows])
             d, si, gc, gb = geo.sphere_box_min(centers, _SPHERE_R, self._sb_mask, box, self._sb_half)
             hin[ii:ii + N] = m - d
             if with_jac:
-                Jc = np.stack([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
+                Jc = np.array([k.Jc for k in ks])[self._sb_qi, si]  # (N,3,7)
                 vq = np.einsum("nk,nkj->nj", gc, Jc)
                 Dq = self._sb_Dq  # (N,7,n): d q / d x is constant
                 if Dq is None:
-                    Dq = self._sb_Dq = np.stack([jacs[q] for q in self._sb_q])[self._sb_qi]
+                    Dq = self._sb_Dq = np.array([jacs[q] for q in self._sb_q])[self._sb_qi]
                 J = -np.einsum("nj,njm->nm", vq, Dq)
                 for r, v in self._sb_box_rows:
                     J[r] -= gb[r] @ jacs[v]
@@ -623,14 +623,14 @@ class ReducedProblem:
             ii += N
         if self._bb:
             N = len(self._bb)
-            p1 = np.stack([vals[v] for v in self._bb_v1])
+            p1 = np.array([vals[v] for v in self._bb_v1])
             p2 = self._bb_const2.copy()
             if self._bb_rows2:
-                p2[self._bb_rows2_a] = np.stack([vals[v] for _, v in self._bb_rows2])
+                p2[self._bb_rows2_a] = np.array([vals[v] for _, v in self._bb_rows2])
             g, g1, g2 = geo.box_box_gap_batch(p1, self._bb_h1, p2, self._bb_h2)
             hin[ii:ii + N] = m - g
             if with_jac:
-                D1 = np.stack([jacs[v] for v in self._bb_v1])
+                D1 = np.array([jacs[v] for v in self._bb_v1])
                 J = -np.einsum("nk,nkm->nm", g1, D1)
                 for r, v in self._bb_rows2:
                     J[r] -= g2[r] @ jacs[v]
