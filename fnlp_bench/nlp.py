@@ -640,7 +640,7 @@ class FactoredNLP:
         return out
 
     def max_violation(self, values: dict[str, np.ndarray], subset: Iterable[str] | None = None,
-                      exclude_types: Iterable[str] = ()) -> float:
+                      exclude_types: Iterable[str] = (), constraints: Sequence[Constraint] | None = None) -> float:
         """``max`` over :meth:`violations` (0 for an empty subgraph), computed in batches.
 
         Same constraints, same residual formulas; the box-box and sphere-box collision rows
@@ -648,11 +648,16 @@ class FactoredNLP:
         :func:`geometry.sphere_box_min`), the robot kinematics in one batched forward pass,
         and no Jacobians are formed.  This is the acceptance test of every witness (and of
         every cached-witness reuse), so it runs thousands of times per labelled NLP.
+        ``constraints``: the constraints of ``G[subset]`` minus ``exclude_types`` when the caller
+        has them already (the solver's reduced problem), in :meth:`induced_constraints` order.
         """
         names = self.variable_names if subset is None else list(subset)
-        cons = self.constraints if subset is None else self.induced_constraints(names)
-        ex = set(exclude_types)
-        cons = [c for c in cons if c.type not in ex]
+        if constraints is None:
+            cons = self.constraints if subset is None else self.induced_constraints(names)
+            ex = set(exclude_types)
+            cons = [c for c in cons if c.type not in ex]
+        else:
+            cons = list(constraints)
         qn = sorted({u for c in cons for u in c.variables if u.startswith("q[")})
         kins = dict(zip(qn, robot_kins([np.asarray(values[q], dtype=float) for q in qn],
                                         [self.bases[self.variable(q).entity] for q in qn])))

@@ -41,7 +41,8 @@ from scipy.optimize import minimize
 from . import geometry as geo
 from . import robot as rb
 from .nlp import (COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation,
-                  posediff_upright_rows, robot_kins, table_frame_constants, upright_values)
+                  posediff_upright_rows, robot_kins, table_compose, table_frame_constants,
+                  upright_values)
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -126,6 +127,26 @@ class _VarMap:
     const: np.ndarray  # value of fixed components
     idx: np.ndarray  # free index per component, -1 if fixed
     define: Constraint | None = None  # PoseDiff that defines an A
+    constant: bool = False  # no free component ('q', 'a', 'A'; an 'A-def' is constant when its inputs are)
+
+
+def _nlp_cache(nlp: FactoredNLP, name: str) -> dict:
+    """A per-NLP memo (lives as long as the NLP) for quantities that depend on the NLP alone."""
+    caches = nlp.__dict__.setdefault("_solver_caches", {})
+    return caches.setdefault(name, {})
+
+
+def _default_bounds(nlp: FactoredNLP) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per variable: its NLP bounds, else (-inf, inf), as read-only arrays (memoised per NLP)."""
+    memo = _nlp_cache(nlp, "default_bounds")
+    if not memo:
+        for v in nlp.variables:
+            if v.name in nlp.bounds:
+                lo, hi = (np.array(b, dtype=float) for b in nlp.bounds[v.name])
+            else:
+                lo, hi = np.full(v.dim, -np.inf), np.full(v.dim, np.inf)
+            memo[v.name] = (_ro(lo), _ro(hi))
+    return memo
 
 
 def _ro(a: np.ndarray) -> np.ndarray:
@@ -154,11 +175,9 @@ class ReducedProblem:
             return np.arange(start, start + n)
 
         # --- unary bounds per variable ------------------------------------------------------
-        vb: dict[str, list[np.ndarray]] = {n: [np.full(nlp.variable(n).dim, -np.inf), np.full(nlp.variable(n).dim, np.inf)]
-                                          for n in self.subset}
-        for n in self.subset:
-            if n in nlp.bounds:
-                vb[n] = [nlp.bounds[n][0].copy(), nlp.bounds[n][1].copy()]
+        # (the arrays are shared read-only defaults: every update below makes a new array)
+        dflt = _default_bounds(nlp)
+        vb: dict[str, list[np.ndarray]] = {n: list(dflt[n]) for n in self.subset}
         equal: list[tuple[str, str]] = []
         posediff: dict[str, Constraint] = {}
         kept: list[Constraint] = []
@@ -201,9 +220,13 @@ class ReducedProblem:
                 cls_b[r][0] = np.maximum(cls_b[r][0], vb[n][0])
                 cls_b[r][1] = np.minimum(cls_b[r][1], vb[n][1])
         self.infeasible_reason: str | None = None
-        for r, (lo, hi) in cls_b.items():
-            if np.any(lo > hi + 1e-9):
-                self.infeasible_reason = f"empty domain for {r} (bounds of an Equal chain conflict)"
+        if cls_b:
+            los = np.concatenate([b[0] for b in cls_b.values()])
+            his = np.concatenate([b[1] for b in cls_b.values()])
+            if np.any(los > his + 1e-9):  # name the last such class, as a class-by-class scan would
+                for r, (lo, hi) in cls_b.items():
+                    if np.any(lo > hi + 1e-9):
+                        self.infeasible_reason = f"empty domain for {r} (bounds of an Equal chain conflict)"
         # --- free slots ---------------------------------------------------------------------
         rep_map: dict[str, _VarMap] = {}
         for n in self.subset:
@@ -222,7 +245,7 @@ class ReducedProblem:
             if len(free):
                 idx[free] = new_slots(len(free), lo[free], hi[free])
             const = np.where(fixed, lo, 0.0)
-            m = _VarMap(v.kind, const, idx)
+            m = _VarMap(v.kind, const, idx, constant=not len(free))
             rep_map[r] = m
             self.maps[n] = m
         self.n_free = len(lower)
@@ -260,7 +283,7 @@ class ReducedProblem:
         self._const_vars = const_vars
         self._const_rows: list[Constraint] = []
         for c in kept:
-            if all(u in const_vars for u in c.variables):
+            if const_vars.issuperset(c.variables):
                 self._const_rows.append(c)
             else:
                 self.rows.append(c)
@@ -318,6 +341,7 @@ class ReducedProblem:
             return
         vals, _, _ = self.values(np.zeros(self.n_free), with_jac=False)
         shoulders: dict[str, np.ndarray] = {}
+        far_cache = _nlp_cache(self.nlp, "shoulder_box_distance")  # the same numbers for every subgraph
         keep = []
         for c in self.rows:
             if c.type == "Collision" and c.subtype in ("robot-object", "robot-table"):
@@ -333,7 +357,10 @@ class ReducedProblem:
                 sh = shoulders.get(ent)
                 if sh is None:
                     sh = shoulders[ent] = rb.shoulder_point(self.nlp.bases[ent])
-                d = _point_box_distance(sh, box, -half, half)
+                key = (ent, np.asarray(box, dtype=float).tobytes(), half.tobytes())
+                d = far_cache.get(key)
+                if d is None:
+                    d = far_cache[key] = _point_box_distance(sh, box, -half, half)
                 if d > SPHERE_ENVELOPE + COLLISION_MARGIN:
                     self.n_pruned += 1
                     continue
@@ -346,7 +373,7 @@ class ReducedProblem:
         if hit is None:
             m = self.maps[n]
             if m.kind != "A-def":
-                hit = bool(np.all(m.idx < 0))
+                hit = m.constant
             else:
                 hit = all(self._is_constant(u) for u in m.define.variables[1:])
             self._const_memo[n] = hit
@@ -498,7 +525,7 @@ class ReducedProblem:
             a_name = c.variables[1]
             a = vals[a_name]
             if frame.kind == "table":
-                pose, _, Jr = geo.compose(table_frame_constants(frame.pose)[0], a)
+                pose, Jr = table_compose(frame.pose, a)  # == geo.compose(pose, a) without d/d parent
                 Jpar = None
             elif frame.kind == "object":
                 pname = c.variables[frame.arg]
@@ -835,7 +862,7 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
         best_v = min(best_v, v)
         if v <= tol:
             witness = _witness(rp, x)
-            full_v = nlp.max_violation(witness, names, exclude_types=ex)
+            full_v = nlp.max_violation(witness, names, exclude_types=ex, constraints=rp.constraints)
             if full_v <= 10 * tol:
                 return result(True, witness, full_v, total_iters, k + 1, None, "solved")
             best_v = min(best_v, full_v)
