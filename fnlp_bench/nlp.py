@@ -89,12 +89,18 @@ def robot_kin(q: np.ndarray, base: np.ndarray) -> RobotKin:
     return RobotKin(q, p[0], R[0], Jp[0], Jw[0], c[0], Jc[0])
 
 
-def robot_kins(qs: list[np.ndarray], bases: list[np.ndarray] | np.ndarray) -> list[RobotKin]:
-    """:func:`robot_kin` for several configurations in one batched forward pass."""
+def robot_kins(qs: list[np.ndarray], bases: list[np.ndarray] | np.ndarray, jacobians: bool = True
+               ) -> list[RobotKin]:
+    """:func:`robot_kin` for several configurations in one batched forward pass.
+
+    ``jacobians=False`` leaves ``Jp``, ``Jw`` and ``Jc`` None (for residual-only evaluations; the
+    other fields are the same numbers)."""
     if not qs:
         return []
     b = bases if isinstance(bases, np.ndarray) else np.stack(bases)  # (B, 4, 4) or a list of (4, 4)
-    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.array(qs, dtype=float), b)
+    p, R, Jp, Jw, c, Jc = rb.full_kinematics(np.array(qs, dtype=float), b, jacobians=jacobians)
+    if not jacobians:
+        return [RobotKin(q, p[i], R[i], None, None, c[i], None) for i, q in enumerate(qs)]
     return [RobotKin(q, p[i], R[i], Jp[i], Jw[i], c[i], Jc[i]) for i, q in enumerate(qs)]
 
 
@@ -359,6 +365,43 @@ _SPHERE_R = rb.PANDA_SPHERES.radius
 _SPHERE_LINK = rb.PANDA_SPHERES.link_index
 
 
+def _robot_robot_closest(c: Constraint, c1: np.ndarray, c2: np.ndarray):
+    """Closest sphere pair of a robot-robot row: ``(d, pair index, centre difference, centre distance)``."""
+    pairs = c.params["pairs"]  # (P,2) sphere index pairs
+    if not c.params.get("handover") and len(pairs) == len(c1) * len(c2):
+        # all pairs in (i, j) row-major order: the same numbers from broadcasting, bit for bit
+        dx = c1[:, None, 0] - c2[None, :, 0]
+        dy = c1[:, None, 1] - c2[None, :, 1]
+        dz = c1[:, None, 2] - c2[None, :, 2]
+        dist = np.sqrt(dx * dx + dy * dy + dz * dz)
+        d = (dist - _SPHERE_R[:, None]) - _SPHERE_R[None, :]
+        i = int(np.argmin(d))
+        return d.flat[i], i, np.array([dx.flat[i], dy.flat[i], dz.flat[i]]), dist.flat[i]
+    diff = c1[pairs[:, 0]] - c2[pairs[:, 1]]
+    dist = np.sqrt(np.sum(diff**2, axis=1))
+    d = dist - _SPHERE_R[pairs[:, 0]] - _SPHERE_R[pairs[:, 1]]
+    i = int(np.argmin(d))
+    return d[i], i, diff[i], dist[i]
+
+
+def _robot_box_closest(c: Constraint, centers: np.ndarray, args):
+    """Sphere-box distances of a robot-object / robot-table row: ``(d (S',), argmin, dd/dc, dd/dbox)``."""
+    mask = c.params["mask"]
+    box = args[1] if c.subtype == "robot-object" else np.asarray(c.params["box"])
+    d, gc, gb = geo.sphere_box_distance(centers[mask], box, np.asarray(c.params["half"]))
+    d = d - _SPHERE_R[mask]
+    return d, int(np.argmin(d)), gc, gb
+
+
+def _res_collision(c: Constraint, args) -> np.ndarray:
+    if c.subtype == "robot-robot":
+        return np.array([COLLISION_MARGIN - _robot_robot_closest(c, args[0].centers, args[1].centers)[0]])
+    if c.subtype in ("robot-object", "robot-table"):
+        d, i, _, _ = _robot_box_closest(c, args[0].centers, args)
+        return np.array([COLLISION_MARGIN - d[i]])
+    return _eval_collision(c, args)[0]
+
+
 def _eval_collision(c: Constraint, args):
     """One row: ``margin - d <= 0`` with ``d`` a conservative signed distance."""
     sub = c.subtype
@@ -374,14 +417,7 @@ def _eval_collision(c: Constraint, args):
     if sub in ("robot-object", "robot-table"):
         k: RobotKin = args[0]
         mask = c.params["mask"]
-        centers = k.centers[mask]
-        if sub == "robot-object":
-            box = args[1]
-        else:
-            box = np.asarray(c.params["box"])
-        d, gc, gb = geo.sphere_box_distance(centers, box, np.asarray(c.params["half"]))
-        d = d - _SPHERE_R[mask]
-        i = int(np.argmin(d))
+        d, i, gc, gb = _robot_box_closest(c, k.centers, args)
         Jq = gc[i] @ k.Jc[mask][i]
         blocks = [-Jq[None]]
         if sub == "robot-object":
@@ -390,29 +426,12 @@ def _eval_collision(c: Constraint, args):
     if sub == "robot-robot":
         k1: RobotKin = args[0]
         k2: RobotKin = args[1]
-        pairs = c.params["pairs"]  # (P,2) sphere index pairs
-        c1, c2 = k1.centers, k2.centers
-        if not c.params.get("handover") and len(pairs) == len(c1) * len(c2):
-            # all pairs in (i, j) row-major order: the same numbers from broadcasting, bit for bit
-            dx = c1[:, None, 0] - c2[None, :, 0]
-            dy = c1[:, None, 1] - c2[None, :, 1]
-            dz = c1[:, None, 2] - c2[None, :, 2]
-            dist = np.sqrt(dx * dx + dy * dy + dz * dz)
-            d = (dist - _SPHERE_R[:, None]) - _SPHERE_R[None, :]
-            i = int(np.argmin(d))
-            d = d.ravel()
-            dist = dist.ravel()
-            diff_i = np.array([dx.flat[i], dy.flat[i], dz.flat[i]])
-        else:
-            diff = c1[pairs[:, 0]] - c2[pairs[:, 1]]
-            dist = np.sqrt(np.sum(diff**2, axis=1))
-            d = dist - _SPHERE_R[pairs[:, 0]] - _SPHERE_R[pairs[:, 1]]
-            i = int(np.argmin(d))
-            diff_i = diff[i]
-        u = diff_i / max(dist[i], 1e-12)
+        pairs = c.params["pairs"]
+        d_i, i, diff_i, dist_i = _robot_robot_closest(c, k1.centers, k2.centers)
+        u = diff_i / max(dist_i, 1e-12)
         J1 = u @ k1.Jc[pairs[i, 0]]
         J2 = -u @ k2.Jc[pairs[i, 1]]
-        return np.array([m - d[i]]), [-J1[None], -J2[None]]
+        return np.array([m - d_i]), [-J1[None], -J2[None]]
     raise ValueError(f"unknown collision subtype {sub!r}")
 
 
@@ -461,7 +480,7 @@ _EVALUATORS = {
     "Kin": _eval_kin,
     "Collision": _eval_collision,
 }
-_RESIDUALS = {"PoseDiff": _res_posediff, "Kin": _res_kin}  # other types: evaluate()[0] (cheap or batched)
+_RESIDUALS = {"PoseDiff": _res_posediff, "Kin": _res_kin, "Collision": _res_collision}  # other types: evaluate()[0] (cheap or batched)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -660,7 +679,7 @@ class FactoredNLP:
             cons = list(constraints)
         qn = sorted({u for c in cons for u in c.variables if u.startswith("q[")})
         kins = dict(zip(qn, robot_kins([np.asarray(values[q], dtype=float) for q in qn],
-                                        [self.bases[self.variable(q).entity] for q in qn])))
+                                        [self.bases[self.variable(q).entity] for q in qn], jacobians=False)))
         worst, rest = batched_collision_violation(cons, values, kins)
         for c in rest:
             if c.type in ("Ref", "Grasp", "Pos"):  # the rows of _eval_box, without Jacobians

@@ -462,13 +462,18 @@ def _spheres_from_frames(f: np.ndarray, with_jacobian: bool = True):
     return centers, j
 
 
-def full_kinematics(q: np.ndarray, base: np.ndarray):
+def full_kinematics(q: np.ndarray, base: np.ndarray, jacobians: bool = True):
     """Grasp kinematics and sphere centres from one forward pass (batched).
 
     Returns ``(p, R, Jp, Jw, centers, Jc)`` as :func:`grasp_kinematics` and :func:`sphere_centers`;
-    ``base`` may be one (4, 4) transform or one per configuration (B, 4, 4).
+    ``base`` may be one (4, 4) transform or one per configuration (B, 4, 4).  ``jacobians=False``
+    returns ``Jp``, ``Jw``, ``Jc`` as None (``p``, ``R``, ``centers`` are the same numbers).
     """
     f = _frames_ext(q, base)
+    if not jacobians:
+        g = f[:, GRASP_LINK_INDEX + 1]
+        c, _ = _spheres_from_frames(f, False)
+        return g[:, :3, 3].copy(), g[:, :3, :3].copy(), None, None, c, None
     p, r, jp, jw = _grasp_from_frames(f)
     c, jc = _spheres_from_frames(f, True)
     return p, r, jp, jw, c, jc

@@ -414,7 +414,7 @@ class ReducedProblem:
             if with_jac:
                 jacs[name] = cj[name]
         fq = plan["free_q"]
-        free_k = dict(zip(fq, robot_kins([vals[q] for q in fq], plan["free_q_bases"])))
+        free_k = dict(zip(fq, robot_kins([vals[q] for q in fq], plan["free_q_bases"], jacobians=with_jac)))
         ck = plan["const_kins"]
         kins: dict[str, RobotKin] = {q: ck[q] if q in ck else free_k[q] for q in self._q_names}
         for name, cval, kind, a_name, par, P, R in plan["adef"]:
@@ -431,6 +431,13 @@ class ReducedProblem:
                 vals[name] = pose
                 if with_jac:
                     jacs[name] = cj[name]
+                continue
+            if not with_jac:
+                if kind == "object":
+                    vals[name] = geo.compose(vals[par], a)[0]
+                else:
+                    k = kins[par]
+                    vals[name] = geo.gripper_frame_pose_value(k.p, k.R, a)
                 continue
             if kind == "object":
                 pose, Jp_, Jr = geo.compose(vals[par], a)
@@ -554,7 +561,7 @@ class ReducedProblem:
         worst, rest = batched_collision_violation(self._const_rows, vals, kins)
         # the batched collision rows are named only when violated (re-evaluated one by one)
         for c in (self._const_rows if worst > tol else rest):
-            h, _ = c.evaluate(self._args(c, vals, kins))
+            h = c.residual(self._args(c, vals, kins))
             if c.type == "PoseDiff":
                 h = h[4:]
                 ne = 2

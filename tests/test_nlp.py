@@ -20,6 +20,7 @@ from fnlp_bench.nlp import (
     RobotKin,
     build_nlp,
     robot_kin,
+    robot_kins,
 )
 from fnlp_bench.scene import Object, Robot, Scene, Table, random_scene
 from fnlp_bench.sequences import random_sequence
@@ -183,6 +184,10 @@ def test_residual_is_evaluates_residual_bit_for_bit(seed, length):
             h = c.evaluate(args)[0]
             r = c.residual(args)
             assert r.dtype == h.dtype and r.shape == h.shape and r.tobytes() == h.tobytes(), c.name
+            # and from kinematics computed without Jacobians (what witness checks use)
+            bare = [robot_kins([a.q], [nlp.bases[nlp.variable(n).entity]], jacobians=False)[0]
+                    if isinstance(a, RobotKin) else a for n, a in zip(c.variables, args)]
+            assert c.residual(bare).tobytes() == h.tobytes(), c.name
 
 
 @pytest.mark.parametrize("seed,length", INSTANCES)
