@@ -123,9 +123,12 @@ def bench_generate(preset: str = "paper", limit: int = 32, workers: int = 2, see
     makes first) into ``out`` (default: a temporary folder, deleted afterwards) with ``workers``
     processes.  Per split: ``core_s_per_nlp`` = the shards' wall times in their worker processes
     (generation, labelling, writing; one core each) over the NLPs, and ``nlps_per_core_minute``.
-    ``projection`` scales each split's cost to the preset's full size: ``core_s`` in all, and the
-    wall time on ``workers`` processes, ideal (``core_s / workers``) and at the parallel
-    efficiency measured in this run (core-seconds over ``workers`` x wall).
+    ``projection`` scales each split's cost to the preset's full size: ``core_s`` in all and the
+    wall time on ``workers`` processes, ``core_s / workers``.  ``parallel_efficiency`` (core-seconds
+    over ``workers`` x wall) is that of this run; a few shards are dominated by load imbalance
+    (full-size runs measured 97-98 %).  Per-NLP costs are heavy-tailed: a prefix of a few shards
+    can be 30 % off the split's mean (``datasets/README.md`` calibrates the paper projection on
+    the solver-call counts of a 2432-NLP prefix).
     """
     import json
     import shutil
@@ -169,6 +172,5 @@ def bench_generate(preset: str = "paper", limit: int = 32, workers: int = 2, see
     return {
         "benchmark": "generate", "preset": p.name, "limit": int(limit), "workers": int(workers), "seed": int(seed),
         "wall_s": wall, "core_s": core_total, "parallel_efficiency": eff, "splits": per_split,
-        "projection": {"core_s": proj, "wall_h_ideal": proj / workers / 3600.0,
-                       "wall_h_at_measured_efficiency": (proj / workers / eff / 3600.0) if eff else None},
+        "projection": {"core_s": proj, "wall_h_ideal": proj / workers / 3600.0},
     }
