@@ -170,6 +170,12 @@ def test_cli_errors_exit_2(tmp_path):
     assert r.returncode == 2 and "unknown preset 'nope'" in r.stderr and "Traceback" not in r.stderr
     r = run("info", str(tmp_path / "missing"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "keep.txt").write_text("mine")
+    r = run("bench", "generate", "--preset", "tiny", "--out", str(busy))
+    assert r.returncode == 2 and "not empty" in r.stderr and "Traceback" not in r.stderr
+    assert [p.name for p in busy.iterdir()] == ["keep.txt"]  # nothing written
 
 
 def test_labels_of_a_released_preset_are_unchanged():
