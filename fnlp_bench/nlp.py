@@ -292,25 +292,28 @@ def posediff_upright_rows(c: Constraint, kin: RobotKin) -> tuple[np.ndarray, np.
     return np.concatenate([hu, hd]), J
 
 
-def _eval_kin(c: Constraint, args):
+def _eval_kin(c: Constraint, args, composed: tuple | None = None):
+    """``composed``: the caller's ``(old, new)`` results of :func:`_frame_compose` (None = compute)."""
     # variables: (a_prev, a_new, [old parent var], [new parent var])
     old: Frame = c.params["old"]
     new: Frame = c.params["new"]
-    p_old, Jo, Jro = _frame_compose(old, args, args[0])
-    p_new, Jn, Jrn = _frame_compose(new, args, args[1])
-    r, J1, J2 = geo.pose_residual(p_new, p_old)
+    co, cn = composed if composed is not None else (None, None)
+    p_old, Jo, Jro = co if co is not None else _frame_compose(old, args, args[0])
+    p_new, Jn, Jrn = cn if cn is not None else _frame_compose(new, args, args[1])
+    r = geo.pose_residual(p_new, p_old)[0]  # d r / d p_new = I, d r / d p_old = -I
     dims = [a.q.shape[0] if isinstance(a, RobotKin) else a.shape[0] for a in args]
     # the releasing gripper (place, giver of a handover) must also hold the object top-down:
     # 2 equality rows (grasp z axis vertical) + 1 inequality row (pointing down)
     grip = old.kind == "gripper"
     full = [np.zeros((7 if grip else 4, d)) for d in dims]
     blocks = [b[:4] for b in full]
-    blocks[0] += J2 @ Jro
-    blocks[1] += J1 @ Jrn
+    # accumulating -J / +J into zeros gives the bytes of (-I) @ J / I @ J (one nonzero product each)
+    blocks[0] -= Jro
+    blocks[1] += Jrn
     for k, Jk in Jo.items():
-        blocks[k] += J2 @ Jk
+        blocks[k] -= Jk
     for k, Jk in Jn.items():
-        blocks[k] += J1 @ Jk
+        blocks[k] += Jk
     if grip:
         kin: RobotKin = args[old.arg]
         hu, Ju, hd, Jd = geo.upright_downward(kin.R, kin.Jw)
@@ -318,6 +321,9 @@ def _eval_kin(c: Constraint, args):
         full[old.arg][4:6] = Ju
         full[old.arg][6:] = Jd
     return r, full
+
+
+evaluate_kin = _eval_kin  # Kin rows with precomputed frame poses (the solver reuses its gripper poses)
 
 
 def _frame_pose(frame: Frame, args: list, rel: np.ndarray) -> np.ndarray:

@@ -41,8 +41,8 @@ from scipy.optimize import minimize
 from . import geometry as geo
 from . import robot as rb
 from .nlp import (COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation,
-                  posediff_upright_rows, robot_kins, table_compose, table_frame_constants,
-                  upright_values)
+                  evaluate_kin, posediff_upright_rows, robot_kins, table_compose,
+                  table_frame_constants, upright_values)
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -272,6 +272,7 @@ class ReducedProblem:
             visit(n)
         self._dconst: dict[str, np.ndarray] = {}
         self._plan: dict | None = None  # see values()
+        self._gripper_poses: dict[tuple[str, str], tuple] = {}  # of the latest values() with Jacobians
         self._const_jacs: dict[str, np.ndarray] | None = None
         # constant rows
         self.rows: list[Constraint] = []
@@ -404,6 +405,8 @@ class ReducedProblem:
             cj = self._const_jacs if self._const_jacs is not None else self._build_jac_plan()
         vals: dict[str, np.ndarray] = {}
         jacs: dict[str, np.ndarray] = {}
+        gposes: dict[tuple[str, str], tuple] = {}
+        self._gripper_poses = gposes
         for name, cval, const, pos, src in plan["direct"]:
             if cval is not None:
                 vals[name] = cval
@@ -444,6 +447,7 @@ class ReducedProblem:
             else:
                 k = kins[par]
                 pose, Jp_, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, a)
+                gposes[(par, a_name)] = (pose, Jp_, Jr)  # Kin rows at this keyframe reuse it
             vals[name] = pose
             if with_jac:
                 D = Jr @ jacs[a_name]
@@ -551,6 +555,15 @@ class ReducedProblem:
                 jacs[name] = D
         return vals, jacs, kins
 
+    def _composed(self, c: Constraint) -> tuple:
+        """For a ``Kin`` row: the gripper-frame poses :meth:`values` already computed (the same
+        call on the same inputs), as ``(old, new)`` :func:`~fnlp_bench.nlp._frame_compose` results."""
+        out = []
+        for frame, rel in ((c.params["old"], c.variables[0]), (c.params["new"], c.variables[1])):
+            hit = self._gripper_poses.get((c.variables[frame.arg], rel)) if frame.kind == "gripper" else None
+            out.append(None if hit is None else (hit[0], {frame.arg: hit[1]}, hit[2]))
+        return tuple(out)
+
     def _args(self, c: Constraint, vals, kins):
         return [kins[u] if u.startswith("q[") else vals[u] for u in c.variables]
 
@@ -615,7 +628,11 @@ class ReducedProblem:
                 h = c.residual(self._args(c, vals, kins))
                 ne = c.n_eq
             else:
-                h, blocks = c.evaluate(self._args(c, vals, kins))
+                args = self._args(c, vals, kins)
+                if c.type == "Kin":
+                    h, blocks = evaluate_kin(c, args, self._composed(c))
+                else:
+                    h, blocks = c.evaluate(args)
                 ne = c.n_eq
                 if with_jac:
                     J = np.zeros((len(h), self.n_free))
