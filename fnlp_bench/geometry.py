@@ -20,10 +20,8 @@ from __future__ import annotations
 import numpy as np
 
 _S = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # d Rz / d yaw = S Rz
-_EYE4 = np.eye(4)
 _AXIS_OFFSET = np.array([0.5 * np.pi * j for _ in (0, 1) for j in range(2)])  # box_box_gap_batch
 _AXIS_OWNER = np.array([0, 0, 1, 1])
-_ZERO44 = np.zeros((4, 4))
 # shared read-only Jacobians of pose_residual (an in-place write raises instead of corrupting them)
 _EYE4_RO = np.eye(4)
 _EYE4_RO.setflags(write=False)
@@ -61,9 +59,9 @@ def compose(parent: np.ndarray, rel: np.ndarray) -> tuple[np.ndarray, np.ndarray
     pose = np.empty(4)
     pose[:3] = parent[:3] + rxyz
     pose[3] = parent[3] + rel[3]
-    Jp = _EYE4.copy()
+    Jp = _EYE4_RO.copy()
     Jp[:3, 3] = _S @ rxyz
-    Jr = _ZERO44.copy()
+    Jr = np.zeros((4, 4))
     Jr[:3, :3] = R
     Jr[3, 3] = 1.0
     return pose, Jp, Jr
@@ -124,10 +122,24 @@ def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndar
     dx = cross_cols(Jw, xg)  # 3x7: d x_g / d q
     n2 = xg[0] ** 2 + xg[1] ** 2
     Jq[3] = (xg[0] * dx[1] - xg[1] * dx[0]) / max(n2, 1e-12)
-    Jr = _ZERO44.copy()
+    Jr = np.zeros((4, 4))
     Jr[:3, :3] = M
     Jr[3, 3] = 1.0
     return pose, Jq, Jr
+
+
+def upright_values(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The residuals of :func:`upright_residual` and :func:`downward_residual` alone: ``(h_up (2,), h_down (1,))``."""
+    zg = R[:, 2]
+    return zg[:2].copy(), np.array([zg[2] + 0.5])
+
+
+def upright_downward(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`upright_residual` and :func:`downward_residual` from one cross product:
+    ``(h_up (2,), J_up (2x7), h_down (1,), J_down (1x7))``."""
+    hu, hd = upright_values(R)
+    dz = cross_cols(Jw, R[:, 2])
+    return hu, dz[:2].copy(), hd, dz[2:3].copy()
 
 
 def upright_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -136,24 +148,14 @@ def upright_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndar
     Returns ``(h, dh/dq (2x7))``.  The direction (down, not up) is a separate inequality, see
     :func:`downward_residual`.
     """
-    zg = R[:, 2]
-    dz = cross_cols(Jw, zg)
-    return zg[:2].copy(), dz[:2].copy()
+    hu, Ju, _, _ = upright_downward(R, Jw)
+    return hu, Ju
 
 
 def downward_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Inequality ``h <= 0`` with ``h = z_g . e_z + 0.5``: the grasp z axis points downward."""
-    zg = R[:, 2]
-    dz = cross_cols(Jw, zg)
-    return np.array([zg[2] + 0.5]), dz[2:3].copy()
-
-
-def upright_downward(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`upright_residual` and :func:`downward_residual` from one cross product:
-    ``(h_up (2,), J_up (2x7), h_down (1,), J_down (1x7))``."""
-    zg = R[:, 2]
-    dz = cross_cols(Jw, zg)
-    return zg[:2].copy(), dz[:2].copy(), np.array([zg[2] + 0.5]), dz[2:3].copy()
+    _, _, hd, Jd = upright_downward(R, Jw)
+    return hd, Jd
 
 
 def sphere_box_distance(centers: np.ndarray, box_pose: np.ndarray, half: np.ndarray

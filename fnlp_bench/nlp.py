@@ -292,8 +292,9 @@ def posediff_upright_rows(c: Constraint, kin: RobotKin) -> tuple[np.ndarray, np.
     return np.concatenate([hu, hd]), J
 
 
-def _eval_kin(c: Constraint, args, composed: tuple | None = None):
-    """``composed``: the caller's ``(old, new)`` results of :func:`_frame_compose` (None = compute)."""
+def eval_kin(c: Constraint, args, composed: tuple | None = None):
+    """A ``Kin`` row's residual and blocks; ``composed``: the caller's ``(old, new)`` results of
+    :func:`_frame_compose` when it has them already (None = compute)."""
     # variables: (a_prev, a_new, [old parent var], [new parent var])
     old: Frame = c.params["old"]
     new: Frame = c.params["new"]
@@ -323,9 +324,6 @@ def _eval_kin(c: Constraint, args, composed: tuple | None = None):
     return r, full
 
 
-evaluate_kin = _eval_kin  # Kin rows with precomputed frame poses (the solver reuses its gripper poses)
-
-
 def _frame_pose(frame: Frame, args: list, rel: np.ndarray) -> np.ndarray:
     """:func:`_frame_compose`'s pose alone."""
     if frame.kind == "table":
@@ -336,17 +334,11 @@ def _frame_pose(frame: Frame, args: list, rel: np.ndarray) -> np.ndarray:
     return geo.gripper_frame_pose_value(k.p, k.R, rel)
 
 
-def upright_values(kin: RobotKin) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`geometry.upright_downward`'s residuals alone."""
-    zg = kin.R[:, 2]
-    return zg[:2].copy(), np.array([zg[2] + 0.5])
-
-
 def _res_posediff(c: Constraint, args) -> np.ndarray:
     frame: Frame = c.params["frame"]
     r = geo.pose_residual(args[0], _frame_pose(frame, args, args[1]))[0]
     if frame.kind == "gripper":
-        hu, hd = upright_values(args[frame.arg])
+        hu, hd = geo.upright_values(args[frame.arg].R)
         r = np.concatenate([r, hu, hd])
     return r
 
@@ -358,7 +350,7 @@ def _res_kin(c: Constraint, args) -> np.ndarray:
     p_new = _frame_pose(new, args, args[1])
     r = geo.pose_residual(p_new, p_old)[0]
     if old.kind == "gripper":
-        hu, hd = upright_values(args[old.arg])
+        hu, hd = geo.upright_values(args[old.arg].R)
         r = np.concatenate([r[:4], hu, hd])
     return r
 
@@ -483,7 +475,7 @@ _EVALUATORS = {
     "Pos": _eval_box,
     "Equal": _eval_equal,
     "PoseDiff": _eval_posediff,
-    "Kin": _eval_kin,
+    "Kin": eval_kin,
     "Collision": _eval_collision,
 }
 _RESIDUALS = {"PoseDiff": _res_posediff, "Kin": _res_kin, "Collision": _res_collision}  # other types: evaluate()[0] (cheap or batched)

@@ -41,8 +41,7 @@ from scipy.optimize import minimize
 from . import geometry as geo
 from . import robot as rb
 from .nlp import (COLLISION_MARGIN, Constraint, FactoredNLP, RobotKin, batched_collision_violation,
-                  evaluate_kin, posediff_upright_rows, robot_kins, table_compose,
-                  table_frame_constants, upright_values)
+                  eval_kin, posediff_upright_rows, robot_kins, table_compose, table_frame_constants)
 
 FEASIBILITY_TOL = 1e-5  #: max violation (m, rad) of any constraint row for a feasible verdict
 DEFAULT_RESTARTS = 3
@@ -272,11 +271,11 @@ class ReducedProblem:
             visit(n)
         self._dconst: dict[str, np.ndarray] = {}
         self._plan: dict | None = None  # see values()
+        self._zero: tuple[dict, dict] | None = None  # see _values_at_zero()
         self._gripper_poses: dict[tuple[str, str], tuple] = {}  # of the latest values() with Jacobians
         self._const_jacs: dict[str, np.ndarray] | None = None
         # constant rows
         self.rows: list[Constraint] = []
-        self._const_checked = False
         self.n_eq = 0
         self.n_in = 0
         self._const_memo: dict[str, bool] = {}
@@ -317,18 +316,16 @@ class ReducedProblem:
         self._sb_q = sorted({c.variables[0] for c in sb})
         self._sb_Dq: np.ndarray | None = None
         self._sb_qi = np.array([self._sb_q.index(c.variables[0]) for c in sb], dtype=int)
-        self._sb_box_var = [c.variables[1] if c.subtype == "robot-object" else None for c in sb]
         self._sb_box_const = np.array([np.zeros(4) if c.subtype == "robot-object" else np.asarray(c.params["box"])
                                        for c in sb]).reshape(len(sb), 4)
         self._sb_half = np.array([np.asarray(c.params["half"]) for c in sb]).reshape(len(sb), 3)
         self._sb_mask = (np.array([c.params["mask"] for c in sb]) if sb
                          else np.zeros((0, rb.PANDA_SPHERES.num_spheres), dtype=bool))
         self._bb_v1 = [c.variables[0] for c in bb]
-        self._bb_v2 = [c.variables[1] if c.subtype == "object-object" else None for c in bb]
         # rows whose second box is a variable: (row, variable), and the row indices as an array
-        self._sb_box_rows = [(r, v) for r, v in enumerate(self._sb_box_var) if v is not None]
+        self._sb_box_rows = [(r, c.variables[1]) for r, c in enumerate(sb) if c.subtype == "robot-object"]
         self._sb_box_rows_a = np.array([r for r, _ in self._sb_box_rows], dtype=int)
-        self._bb_rows2 = [(r, v) for r, v in enumerate(self._bb_v2) if v is not None]
+        self._bb_rows2 = [(r, c.variables[1]) for r, c in enumerate(bb) if c.subtype == "object-object"]
         self._bb_rows2_a = np.array([r for r, _ in self._bb_rows2], dtype=int)
         self._bb_const2 = np.array([np.zeros(4) if c.subtype == "object-object" else np.asarray(c.params["box"])
                                     for c in bb]).reshape(len(bb), 4)
@@ -340,7 +337,7 @@ class ReducedProblem:
         need = [c for c in self.rows if c.type == "Collision" and c.subtype in ("robot-object", "robot-table")]
         if not need:
             return
-        vals, _, _ = self.values(np.zeros(self.n_free), with_jac=False)
+        vals, _ = self._values_at_zero()
         shoulders: dict[str, np.ndarray] = {}
         far_cache = _nlp_cache(self.nlp, "shoulder_box_distance")  # the same numbers for every subgraph
         keep = []
@@ -449,10 +446,16 @@ class ReducedProblem:
                 pose, Jp_, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, a)
                 gposes[(par, a_name)] = (pose, Jp_, Jr)  # Kin rows at this keyframe reuse it
             vals[name] = pose
-            if with_jac:
-                D = Jr @ jacs[a_name]
-                jacs[name] = D + Jp_ @ jacs[par]
+            D = Jr @ jacs[a_name]
+            jacs[name] = D + Jp_ @ jacs[par]
         return vals, jacs, kins
+
+    def _values_at_zero(self) -> tuple[dict, dict]:
+        """``values(0)`` without Jacobians, ``(vals, kins)``: what the constant checks read (once)."""
+        if self._zero is None:
+            vals, _, kins = self.values(np.zeros(self.n_free), with_jac=False)
+            self._zero = (vals, kins)
+        return self._zero
 
     def _build_plan(self) -> dict:
         """What :meth:`values` precomputes: constants from one from-scratch evaluation."""
@@ -495,7 +498,7 @@ class ReducedProblem:
         """The Jacobians that do not depend on ``x``, from one from-scratch evaluation."""
         _, jacs, _ = self._values_generic(np.zeros(self.n_free), with_jac=True)
         keep: dict[str, np.ndarray] = {}
-        for name, cval, *_ in self._plan["direct"]:
+        for name, *_ in self._plan["direct"]:
             keep[name] = _ro(jacs[name])
         for name, cval, kind, *_ in self._plan["adef"]:
             if cval is not None or kind == "table":
@@ -557,7 +560,7 @@ class ReducedProblem:
 
     def _composed(self, c: Constraint) -> tuple:
         """For a ``Kin`` row: the gripper-frame poses :meth:`values` already computed (the same
-        call on the same inputs), as ``(old, new)`` :func:`~fnlp_bench.nlp._frame_compose` results."""
+        call on the same inputs), as ``(old, new)`` :func:`~fnlp_bench.nlp.eval_kin` takes."""
         out = []
         for frame, rel in ((c.params["old"], c.variables[0]), (c.params["new"], c.variables[1])):
             hit = self._gripper_poses.get((c.variables[frame.arg], rel)) if frame.kind == "gripper" else None
@@ -570,7 +573,7 @@ class ReducedProblem:
     def check_constant_rows(self, tol: float) -> str | None:
         if not self._const_rows:
             return None
-        vals, _, kins = self.values(np.zeros(self.n_free), with_jac=False)
+        vals, kins = self._values_at_zero()
         worst, rest = batched_collision_violation(self._const_rows, vals, kins)
         # the batched collision rows are named only when violated (re-evaluated one by one)
         for c in (self._const_rows if worst > tol else rest):
@@ -622,7 +625,7 @@ class ReducedProblem:
                     J = np.zeros((3, self.n_free))
                     J += Jq @ jacs[q]
                 else:
-                    h = np.concatenate(upright_values(kins[q]))
+                    h = np.concatenate(geo.upright_values(kins[q].R))
                 ne = 2
             elif not with_jac:
                 h = c.residual(self._args(c, vals, kins))
@@ -630,16 +633,15 @@ class ReducedProblem:
             else:
                 args = self._args(c, vals, kins)
                 if c.type == "Kin":
-                    h, blocks = evaluate_kin(c, args, self._composed(c))
+                    h, blocks = eval_kin(c, args, self._composed(c))
                 else:
                     h, blocks = c.evaluate(args)
                 ne = c.n_eq
-                if with_jac:
-                    J = np.zeros((len(h), self.n_free))
-                    for u, b in zip(c.variables, blocks):
-                        if b is None:
-                            continue
-                        J += b @ jacs[u]
+                J = np.zeros((len(h), self.n_free))
+                for u, b in zip(c.variables, blocks):
+                    if b is None:
+                        continue
+                    J += b @ jacs[u]
             if ne:
                 heq[ie:ie + ne] = h[:ne]
                 if with_jac:
@@ -765,7 +767,7 @@ class ReducedProblem:
                 if not self._is_constant(pname):
                     continue
                 if const_vals is None:
-                    const_vals = self.values(np.zeros(self.n_free), with_jac=False)[0]
+                    const_vals = self._values_at_zero()[0]
                 support = const_vals[pname]
             lo, hi = self._rel_box(ao)
             if lo is None:
