@@ -88,8 +88,10 @@ class TrainConfig:
     grad_clip: float = 5.0
     """Gradient-norm clip (0 = none)."""
     augment: str = "none"
-    """Training-time augmentation: ``none`` or ``se2`` (GNN only: each training scene moved by a random
-    rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`)."""
+    """Training-time augmentation: ``none`` (the default, as in the paper) or ``se2`` (GNN only: each
+    training scene moved by a random rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`).
+    ``se2`` helps the GNN on +Robots when trained on ``quick``'s 154 NLPs, but at the paper prefix's
+    scale it keeps the GNN from learning geometry at all (``baselines/README.md``)."""
     device: str = "cpu"
     """torch device."""
 
@@ -109,13 +111,6 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-def default_augment(model: str) -> str:
-    """The augmentation ``fnlp-bench train`` and ``reproduce`` use: ``se2`` for the GNN, ``none`` for
-    the MLP baselines (not implemented there: their entity and scene encodings would have to move
-    too), which therefore train exactly as in the paper."""
-    return "se2" if str(model).lower() == "gnn" else "none"
 
 
 # ----------------------------------------------------------------------------------------------

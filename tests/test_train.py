@@ -253,10 +253,8 @@ def test_baselines_json_is_the_default_config(model):
     """baselines/<model>.json documents what `fnlp-bench train --model M` runs: keep it true."""
     from pathlib import Path
 
-    from fnlp_bench.train import default_augment
-
     doc = json.loads((Path(__file__).resolve().parents[1] / "baselines" / f"{model}.json").read_text())
-    assert doc == TrainConfig(model=model, augment=default_augment(model)).to_dict()
+    assert doc == TrainConfig(model=model).to_dict()
 
 
 def test_bench_infer_reports_throughput_shape(data, tmp_path):
