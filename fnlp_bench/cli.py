@@ -368,20 +368,22 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
           rounds: int = typer.Option(4, min=1, help="Message-passing rounds (GNN)."),
           lr: float = typer.Option(1e-3), batch_size: int = typer.Option(16, min=1),
           patience: int = typer.Option(15, min=1),
-          augment: str = typer.Option("none", help="none | se2 (random planar rigid motions of each training "
-                                                   "scene; GNN only; see baselines/README.md)."),
+          augment: str = typer.Option(None, help="none | half-turn (each training scene turned by pi about "
+                                                 "world z with probability 1/2) | se2 (random planar rigid "
+                                                 "motions); GNN only.  Default: half-turn for gnn, none "
+                                                 "otherwise."),
           messages: str = typer.Option("type", help="GNN: one Message network per constraint type, or per "
                                                     "subtype (type/subtype: Kin/pick, Collision/robot-object, ...)."),
           progress: bool = typer.Option(True)) -> None:
     """Train a model on the dataset's train split (early stopping on its validation part)."""
-    from .train import TrainConfig, train as run
+    from .train import TrainConfig, default_augment, train as run
 
     _check_model(model)
     _check_data(data)
     out = out or Path("runs") / f"{model}-seed{seed}"
     cfg = TrainConfig(model=model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
                       batch_size=batch_size, patience=patience, messages=messages,
-                      augment=augment)
+                      augment=augment if augment is not None else default_augment(model))
     res = run(cfg, data, out, progress=progress)
     _emit({k: v for k, v in res.items() if k != "history"})
 

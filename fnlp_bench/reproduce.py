@@ -42,7 +42,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     from .generate import generate
     from .report import leaderboard_record, report, write_record
     from .table3 import run_table3, write_table3
-    from .train import TrainConfig, train
+    from .train import TrainConfig, default_augment, train
 
     preset = get_preset(preset_name)
     family = preset.name.split("-")[0]
@@ -67,7 +67,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
             run = runs / f"{model}-seed{s}"
             if not (run / "model.pt").exists():
                 _log(f"  train {model} seed {s}")
-                train(TrainConfig(model=model, seed=s, epochs=plan["epochs"]), data, run, progress=False)
+                train(TrainConfig(model=model, seed=s, epochs=plan["epochs"], augment=default_augment(model)), data,
+                      run, progress=False)
             ev_file, ev_sha = run / "evaluation.json", run / "evaluation.dataset"
             if ev_file.exists() and ev_sha.exists() and ev_sha.read_text().strip() == data_sha:
                 ev = json.loads(ev_file.read_text())

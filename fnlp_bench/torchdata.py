@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Mapping
 
@@ -271,6 +271,21 @@ def se2_augment(batch: GraphBatch, generator: torch.Generator, max_shift: float 
     n = batch.n_graphs
     theta = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
     shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * max_shift
-    x = se2_transform(batch.x, batch.var_class, batch.batch, theta, shift)
-    return GraphBatch(x, batch.y, batch.batch, batch.edges, batch.t, batch.var_class, batch.ptr, batch.feasible,
-                      batch.n_graphs, list(batch.nlp_ids))
+    return replace(batch, x=se2_transform(batch.x, batch.var_class, batch.batch, theta, shift),
+                   nlp_ids=list(batch.nlp_ids))
+
+
+def half_turn_augment(batch: GraphBatch, generator: torch.Generator) -> GraphBatch:
+    """A copy of ``batch`` in which each scene, with probability 1/2, is turned by π about the world z
+    axis through the origin (:func:`se2_transform` with ``theta = π``, no shift).
+
+    The two-element group {0, π} is all the GNN's default augmentation uses.  Like any rigid motion
+    it leaves feasibility and labels unchanged; it shows the model arms on the far side of the main
+    table (centred at the origin) facing −y, where +Robots puts its third arm, and it still lets the
+    GNN learn metric geometry at the paper prefix's scale, which continuous rotations
+    (:func:`se2_augment`) prevent (``baselines/README.md``).
+    """
+    n = batch.n_graphs
+    theta = (torch.rand(n, generator=generator) < 0.5).to(batch.x.dtype) * torch.pi
+    return replace(batch, x=se2_transform(batch.x, batch.var_class, batch.batch, theta, batch.x.new_zeros(n, 2)),
+                   nlp_ids=list(batch.nlp_ids))

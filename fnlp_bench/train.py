@@ -88,10 +88,11 @@ class TrainConfig:
     grad_clip: float = 5.0
     """Gradient-norm clip (0 = none)."""
     augment: str = "none"
-    """Training-time augmentation: ``none`` (the default, as in the paper) or ``se2`` (GNN only: each
-    training scene moved by a random rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`).
-    ``se2`` helps the GNN on +Robots when trained on ``quick``'s 154 NLPs, but at the paper prefix's
-    scale it keeps the GNN from learning geometry at all (``baselines/README.md``)."""
+    """Training-time augmentation (GNN only, besides ``none``): ``half-turn`` (each training scene turned
+    by π about the world z axis with probability 1/2, :func:`fnlp_bench.torchdata.half_turn_augment`;
+    the GNN's default, :func:`default_augment`) or ``se2`` (a random rigid motion of the plane,
+    :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN from learning geometry at scale, see
+    ``baselines/README.md``)."""
     device: str = "cpu"
     """torch device."""
 
@@ -111,6 +112,16 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+AUGMENTATIONS = ("none", "half-turn", "se2")
+
+
+def default_augment(model: str) -> str:
+    """The augmentation ``fnlp-bench train`` and ``reproduce`` use: ``half-turn`` for the GNN, ``none``
+    for the MLP baselines (not implemented there: their entity and scene encodings would have to move
+    too), which therefore train exactly as in the paper."""
+    return "half-turn" if str(model).lower() == "gnn" else "none"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -301,13 +312,15 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
     n1, n0 = int((ys >= 0.5).sum()), int((ys < 0.5).sum())
     w0 = float(config.infeasible_weight) if config.infeasible_weight is not None else (n1 / n0 if n0 else 1.0)
 
-    if config.augment not in ("none", "se2"):
-        raise UserError(f"unknown augmentation {config.augment!r}; use none or se2")
-    if config.augment == "se2" and config.model != "gnn":
-        raise UserError(f"augment=se2 is implemented for the gnn only, not {config.model}; use augment=none")
+    if config.augment not in AUGMENTATIONS:
+        raise UserError(f"unknown augmentation {config.augment!r}; use {', '.join(AUGMENTATIONS)}")
+    if config.augment != "none" and config.model != "gnn":
+        raise UserError(f"augment={config.augment} is implemented for the gnn only, not {config.model}; "
+                        "use augment=none")
     aug_gen = torch.Generator().manual_seed(config.seed)
-    if config.augment == "se2":
-        from .torchdata import se2_augment
+    if config.augment != "none":
+        from .torchdata import half_turn_augment, se2_augment
+        augment = {"se2": se2_augment, "half-turn": half_turn_augment}[config.augment]
 
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -323,8 +336,8 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
         loss_sum, n_b = 0.0, 0
         for chunk in _batches(perm, config.batch_size):
             b = source.batch(chunk)
-            if config.augment == "se2":
-                b = se2_augment(b, aug_gen)
+            if config.augment != "none":
+                b = augment(b, aug_gen)
             b = _to(b, config.device)
             loss = weighted_bce(forward(model, b), b.y, w0)
             opt.zero_grad(set_to_none=True)
@@ -412,7 +425,7 @@ def tune(model: str, data_dir: Path | str, trials: int, storage: str | None = No
     build_model(name)
     if isinstance(base, Mapping):
         base = TrainConfig.from_dict(base)
-    base = dataclasses.replace(base or TrainConfig(), model=name)
+    base = dataclasses.replace(base or TrainConfig(augment=default_augment(name)), model=name)
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"tune-{name}"
     out.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{out.resolve()}/optuna.db"

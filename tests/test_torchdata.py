@@ -148,6 +148,48 @@ def test_se2_transform_equals_features_of_the_moved_scene(seed):
     assert not torch.allclose(got, torch.from_numpy(a.features()).double(), atol=1e-3)  # something moved
 
 
+def test_half_turn_turns_about_half_the_scenes_by_pi_as_a_truly_turned_scene():
+    """half_turn_augment: each graph either unchanged or equal to the features of the NLP of its scene
+    turned by pi about the world z axis (tables and robot bases; objects ride on their tables);
+    seeded; both outcomes occur."""
+    import dataclasses
+
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.scene import Scene, random_scene
+    from fnlp_bench.sequences import random_sequence
+    from fnlp_bench.torchdata import Graph, collate_graphs, half_turn_augment
+
+    def turn(e):
+        return dataclasses.replace(e, x=-e.x, y=-e.y, yaw=e.yaw + np.pi)
+
+    graphs, turned = [], []
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        scene = random_scene(rng, n_robots=2 + seed % 2)
+        acts = random_sequence(scene, 4, rng)
+        a = build_nlp(scene, acts)
+        b = build_nlp(Scene(tuple(turn(t) for t in scene.tables), tuple(turn(r) for r in scene.robots), scene.objects), acts)
+        n = len(a.variables)
+        cls = torch.tensor([VARIABLE_CLASSES.index(v.cls) for v in a.variables])
+        graphs.append(Graph(x=torch.from_numpy(a.features()), y=torch.ones(n), edges={}, t=torch.zeros(n, dtype=torch.long),
+                            var_class=cls, feasible=True, nlp_id=str(seed), index=seed))
+        turned.append(torch.from_numpy(b.features()))
+    batch = collate_graphs(graphs)
+    out = half_turn_augment(batch, torch.Generator().manual_seed(0))
+    again = half_turn_augment(batch, torch.Generator().manual_seed(0))
+    assert torch.equal(out.x, again.x)
+    kinds = []
+    for j in range(len(graphs)):
+        got, orig = out.x[batch.ptr[j]:batch.ptr[j + 1]], graphs[j].x
+        if torch.equal(got, orig):
+            kinds.append("same")
+        else:
+            assert torch.allclose(got, turned[j], atol=1e-5), j
+            kinds.append("turned")
+    assert set(kinds) == {"same", "turned"}
+    assert torch.equal(batch.x, torch.cat([g.x for g in graphs]))  # the input batch is not modified
+
+
 @pytest.mark.parametrize("in_memory", [False, True])
 def test_by_subtype_keys_each_constraint_by_its_subtype(cache, in_memory):
     path, recs = cache

@@ -248,13 +248,30 @@ def test_se2_augmentation_is_seeded_changes_training_and_is_gnn_only(data, tmp_p
         train(_fast("gnn", augment="mirror"), d, tmp_path / "x", progress=False)
 
 
+def test_half_turn_augmentation_is_the_gnn_default_seeded_and_gnn_only(data, tmp_path):
+    from fnlp_bench.train import default_augment
+
+    d, _ = data
+    assert (default_augment("gnn"), default_augment("mlp"), default_augment("mlp-seq")) == ("half-turn", "none", "none")
+    a = train(_fast("gnn", augment="half-turn"), d, tmp_path / "a", progress=False)
+    b = train(_fast("gnn", augment="half-turn"), d, tmp_path / "b", progress=False)
+    plain = train(_fast("gnn"), d, tmp_path / "p", progress=False)
+    assert _strip(a["history"]) == _strip(b["history"])
+    assert [h["train_loss"] for h in a["history"]] != [h["train_loss"] for h in plain["history"]]
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["augment"] == "half-turn"
+    with pytest.raises(UserError, match="gnn only"):
+        train(_fast("mlp-seq", augment="half-turn"), d, tmp_path / "m", progress=False)
+
+
 @pytest.mark.parametrize("model", ["gnn", "mlp", "mlp-seq"])
 def test_baselines_json_is_the_default_config(model):
     """baselines/<model>.json documents what `fnlp-bench train --model M` runs: keep it true."""
     from pathlib import Path
 
+    from fnlp_bench.train import default_augment
+
     doc = json.loads((Path(__file__).resolve().parents[1] / "baselines" / f"{model}.json").read_text())
-    assert doc == TrainConfig(model=model).to_dict()
+    assert doc == TrainConfig(model=model, augment=default_augment(model)).to_dict()
 
 
 def test_bench_infer_reports_throughput_shape(data, tmp_path):
