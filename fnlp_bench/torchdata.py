@@ -275,17 +275,21 @@ def se2_augment(batch: GraphBatch, generator: torch.Generator, max_shift: float 
                    nlp_ids=list(batch.nlp_ids))
 
 
-def half_turn_augment(batch: GraphBatch, generator: torch.Generator) -> GraphBatch:
-    """A copy of ``batch`` in which each scene, with probability 1/2, is turned by π about the world z
-    axis through the origin (:func:`se2_transform` with ``theta = π``, no shift).
+def half_turn_augment(batch: GraphBatch, generator: torch.Generator, max_angle: float = 0.2,
+                      max_shift: float = 0.15) -> GraphBatch:
+    """A copy of ``batch`` whose scenes are each, with probability 1/2, turned by π about the world z
+    axis through the origin (the centre of the main table), then jittered by a small rigid motion:
+    rotation ``U(-max_angle, max_angle)`` rad, shift ``U(-max_shift, max_shift)^2`` m
+    (:func:`se2_transform`).
 
-    The two-element group {0, π} is all the GNN's default augmentation uses.  Like any rigid motion
-    it leaves feasibility and labels unchanged; it shows the model arms on the far side of the main
-    table (centred at the origin) facing −y, where +Robots puts its third arm, and it still lets the
-    GNN learn metric geometry at the paper prefix's scale, which continuous rotations
-    (:func:`se2_augment`) prevent (``baselines/README.md``).
+    This is the GNN's default augmentation.  Like any rigid motion it leaves feasibility and labels
+    unchanged; it shows the model arms on the far side of the table facing −y, near where +Robots puts
+    its third arm, while keeping the rotations few enough for the GNN to learn metric geometry at the
+    paper prefix's scale, which uniform rotations (:func:`se2_augment`) prevent (``baselines/README.md``).
     """
     n = batch.n_graphs
-    theta = (torch.rand(n, generator=generator) < 0.5).to(batch.x.dtype) * torch.pi
-    return replace(batch, x=se2_transform(batch.x, batch.var_class, batch.batch, theta, batch.x.new_zeros(n, 2)),
+    half = (torch.rand(n, generator=generator) < 0.5).to(batch.x.dtype) * torch.pi
+    jitter = (torch.rand(n, generator=generator) * 2 - 1) * max_angle
+    shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * max_shift
+    return replace(batch, x=se2_transform(batch.x, batch.var_class, batch.batch, half + jitter, shift.to(batch.x.dtype)),
                    nlp_ids=list(batch.nlp_ids))

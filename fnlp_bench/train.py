@@ -89,7 +89,8 @@ class TrainConfig:
     """Gradient-norm clip (0 = none)."""
     augment: str = "none"
     """Training-time augmentation (GNN only, besides ``none``): ``half-turn`` (each training scene turned
-    by π about the world z axis with probability 1/2, :func:`fnlp_bench.torchdata.half_turn_augment`;
+    by π about the world z axis with probability 1/2, then moved by a small random rigid motion,
+    :func:`fnlp_bench.torchdata.half_turn_augment`;
     the GNN's default, :func:`default_augment`) or ``se2`` (a random rigid motion of the plane,
     :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN from learning geometry at scale, see
     ``baselines/README.md``)."""

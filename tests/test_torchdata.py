@@ -149,9 +149,10 @@ def test_se2_transform_equals_features_of_the_moved_scene(seed):
 
 
 def test_half_turn_turns_about_half_the_scenes_by_pi_as_a_truly_turned_scene():
-    """half_turn_augment: each graph either unchanged or equal to the features of the NLP of its scene
-    turned by pi about the world z axis (tables and robot bases; objects ride on their tables);
-    seeded; both outcomes occur."""
+    """half_turn_augment without its jitter: each graph either unchanged or equal to the features of
+    the NLP of its scene turned by pi about the world z axis (tables and robot bases; objects ride on
+    their tables); seeded; both outcomes occur.  (The jitter is a rigid motion through the same
+    se2_transform, checked against moved scenes above.)"""
     import dataclasses
 
     from fnlp_bench.nlp import build_nlp
@@ -175,9 +176,12 @@ def test_half_turn_turns_about_half_the_scenes_by_pi_as_a_truly_turned_scene():
                             var_class=cls, feasible=True, nlp_id=str(seed), index=seed))
         turned.append(torch.from_numpy(b.features()))
     batch = collate_graphs(graphs)
-    out = half_turn_augment(batch, torch.Generator().manual_seed(0))
-    again = half_turn_augment(batch, torch.Generator().manual_seed(0))
+    out = half_turn_augment(batch, torch.Generator().manual_seed(0), max_angle=0.0, max_shift=0.0)
+    again = half_turn_augment(batch, torch.Generator().manual_seed(0), max_angle=0.0, max_shift=0.0)
     assert torch.equal(out.x, again.x)
+    jittered = half_turn_augment(batch, torch.Generator().manual_seed(0))  # the default adds a small motion
+    assert torch.equal(jittered.x, half_turn_augment(batch, torch.Generator().manual_seed(0)).x)
+    assert not torch.equal(jittered.x, out.x)
     kinds = []
     for j in range(len(graphs)):
         got, orig = out.x[batch.ptr[j]:batch.ptr[j + 1]], graphs[j].x
