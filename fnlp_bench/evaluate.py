@@ -184,8 +184,12 @@ class Evaluator:
 
 
 @torch.no_grad()
-def predict(model: torch.nn.Module, config, data_dir: Path | str, split: str, batch_size: int = 64) -> dict[str, np.ndarray]:
-    """``{nlp_id: y_pred}``: probability of being FEASIBLE per variable (sigmoid of the model's logits)."""
+def predict(model: torch.nn.Module, config, data_dir: Path | str, split: str, batch_size: int = 64,
+            transform=None) -> dict[str, np.ndarray]:
+    """``{nlp_id: y_pred}``: probability of being FEASIBLE per variable (sigmoid of the model's logits).
+
+    ``transform``, if given, maps each batch to the batch the model sees (a probe, see
+    :func:`geometry_reliance`)."""
     from .train import _to, forward, load_source
 
     src = load_source(config, data_dir, split)
@@ -193,12 +197,43 @@ def predict(model: torch.nn.Module, config, data_dir: Path | str, split: str, ba
     out: dict[str, np.ndarray] = {}
     idx = list(range(len(src)))
     for k in range(0, len(idx), batch_size):
-        b = _to(src.batch(idx[k:k + batch_size]), config.device)
-        p = torch.sigmoid(forward(model, b)).cpu().numpy()
+        b = src.batch(idx[k:k + batch_size])
+        if transform is not None:
+            b = transform(b)
+        b = _to(b, config.device)
+        with torch.no_grad():
+            p = torch.sigmoid(forward(model, b)).cpu().numpy()
         ptr = b.ptr.cpu().numpy()
         for j, nid in enumerate(b.nlp_ids):
             out[nid] = p[ptr[j]:ptr[j + 1]]
     return out
+
+
+def _without_geometry(batch):
+    """The GNN batch with every geometry slot of ``z^0`` set to 0 (the one-hot class kept)."""
+    from dataclasses import replace
+
+    from .nlp import VARIABLE_CLASSES
+
+    x = batch.x.clone()
+    x[:, len(VARIABLE_CLASSES):] = 0
+    return replace(batch, x=x)
+
+
+def geometry_reliance(pred: Mapping[str, np.ndarray], pred_blind: Mapping[str, np.ndarray],
+                      threshold: float = 0.5) -> dict[str, float]:
+    """How much a model's predictions depend on the geometry in ``z^0``.
+
+    ``pred``: :func:`predict` as usual; ``pred_blind``: the same with every geometry slot of ``z^0``
+    set to 0 (the class one-hot kept).  Returns ``mean_abs_change`` (mean over variables of
+    ``|P(feasible) - P_blind(feasible)|``) and ``flipped_share`` (share of variables whose predicted
+    class changes at ``threshold``).  A model that scores well while both are near 0 has learned
+    the graph's structure, not the geometry (``baselines/README.md``: the ``se2`` GNN had 0.015).
+    """
+    a = np.concatenate([pred[k] for k in pred])
+    b = np.concatenate([pred_blind[k] for k in pred])
+    return {"mean_abs_change": float(np.mean(np.abs(a - b))) if a.size else 0.0,
+            "flipped_share": float(np.mean((a < threshold) != (b < threshold))) if a.size else 0.0}
 
 
 def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
@@ -208,7 +243,8 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
     With ``write=True`` also saves them as ``<run_dir>/evaluation.json``, and the checksum of the
     dataset they were computed on (:func:`fnlp_bench.storage.dataset_checksum`) as
     ``<run_dir>/evaluation.dataset`` (so a rerun of ``reproduce`` can tell a stale evaluation from
-    a current one).  The ``train`` split is
+    a current one).  For the GNN each split also carries ``geometry_reliance``
+    (:func:`geometry_reliance`).  The ``train`` split is
     scored whole (train and validation parts together); the pseudo-split ``val`` scores only its
     validation part (the held-out NLPs that early stopping used).
     """
@@ -231,7 +267,11 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
                                        nlp_ids=[src.nlp_ids[i] for i in va])
             out[s]["split"] = "val"
         else:
-            out[s] = ev.evaluate_split(data_dir, s, predict(model, config, data_dir, s))
+            pred = predict(model, config, data_dir, s)
+            out[s] = ev.evaluate_split(data_dir, s, pred)
+            if config.model == "gnn":
+                out[s]["geometry_reliance"] = geometry_reliance(
+                    pred, predict(model, config, data_dir, s, transform=_without_geometry), threshold)
     if write:
         (Path(run_dir) / "evaluation.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
         (Path(run_dir) / "evaluation.dataset").write_text(storage.dataset_checksum(data_dir) + "\n")

@@ -83,7 +83,7 @@ def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Ma
     Keys: ``model``, ``seed``, ``config`` (the run's ``config.json``), ``dataset`` (``preset``,
     ``seed``, ``version`` = fnlp_bench version of the writer, ``schema_version``, ``sha256`` of
     the data files (:func:`fnlp_bench.storage.dataset_checksum`), ``counts``), ``splits``
-    (``{split: {"n_nlps", "table1", "table2"}}``),
+    (``{split: {"n_nlps", "table1", "table2"}}``, plus ``geometry_reliance`` for the GNN),
     ``params``, ``train_time_s``, ``epochs_run``, ``best_epoch`` (from ``metrics.json``),
     ``run_dir``, ``data_dir``, ``created``.
     """
@@ -99,6 +99,8 @@ def leaderboard_record(run_dir: Path | str, data_dir: Path | str, evaluation: Ma
     for s, ev in evaluation.items():
         splits[s] = {"n_nlps": ev.get("n_nlps"), "table1": dict(ev.get("table1", {})),
                      "table2": dict(ev.get("table2", {}))}
+        if "geometry_reliance" in ev:
+            splits[s]["geometry_reliance"] = dict(ev["geometry_reliance"])
     model = config.get("model", metrics.get("model"))
     return {
         "model": model,

@@ -147,6 +147,34 @@ def test_evaluate_run(data, tmp_path):
     assert val["n_nlps"] == 3
 
 
+def test_geometry_reliance_is_zero_for_a_geometry_blind_gnn(data, tmp_path):
+    """evaluate_run's geometry probe: exact on hand-made predictions; > 0 for a trained GNN; exactly 0
+    once the encoder's weights on the geometry columns of z^0 are zeroed (the model cannot see them)."""
+    import shutil
+
+    from fnlp_bench.evaluate import geometry_reliance
+    from fnlp_bench.nlp import VARIABLE_CLASSES
+
+    g = geometry_reliance({"a": np.array([0.9, 0.4]), "b": np.array([0.2])},
+                          {"a": np.array([0.7, 0.6]), "b": np.array([0.2])})
+    assert g["mean_abs_change"] == pytest.approx(0.4 / 3) and g["flipped_share"] == pytest.approx(1 / 3)
+    d, _ = data
+    run = tmp_path / "run"
+    train(_fast("gnn", epochs=3), d, run, progress=False)
+    seen = evaluate_run(run, d, ["actions"])["actions"]["geometry_reliance"]
+    assert seen["mean_abs_change"] > 1e-4
+    blind = tmp_path / "blind"
+    shutil.copytree(run, blind)
+    state = torch.load(blind / "model.pt", weights_only=True)
+    state["encoder.0.weight"][:, len(VARIABLE_CLASSES):] = 0
+    torch.save(state, blind / "model.pt")
+    g = evaluate_run(blind, d, ["actions"])["actions"]["geometry_reliance"]
+    assert g == {"mean_abs_change": 0.0, "flipped_share": 0.0}
+    mlp = tmp_path / "mlp"
+    train(_fast("mlp", epochs=1), d, mlp, progress=False)
+    assert "geometry_reliance" not in evaluate_run(mlp, d, ["actions"])["actions"]
+
+
 def test_tune_sqlite(data, tmp_path):
     d, _ = data
     out = tmp_path / "tune"
