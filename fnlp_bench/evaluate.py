@@ -201,8 +201,7 @@ def predict(model: torch.nn.Module, config, data_dir: Path | str, split: str, ba
         if transform is not None:
             b = transform(b)
         b = _to(b, config.device)
-        with torch.no_grad():
-            p = torch.sigmoid(forward(model, b)).cpu().numpy()
+        p = torch.sigmoid(forward(model, b)).cpu().numpy()
         ptr = b.ptr.cpu().numpy()
         for j, nid in enumerate(b.nlp_ids):
             out[nid] = p[ptr[j]:ptr[j + 1]]

@@ -271,8 +271,7 @@ def se2_augment(batch: GraphBatch, generator: torch.Generator, max_shift: float 
     n = batch.n_graphs
     theta = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
     shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * max_shift
-    return replace(batch, x=se2_transform(batch.x, batch.var_class, batch.batch, theta, shift),
-                   nlp_ids=list(batch.nlp_ids))
+    return _moved(batch, theta, shift)
 
 
 def half_turn_augment(batch: GraphBatch, generator: torch.Generator, max_angle: float = 0.2,
@@ -291,5 +290,14 @@ def half_turn_augment(batch: GraphBatch, generator: torch.Generator, max_angle: 
     half = (torch.rand(n, generator=generator) < 0.5).to(batch.x.dtype) * torch.pi
     jitter = (torch.rand(n, generator=generator) * 2 - 1) * max_angle
     shift = (torch.rand(n, 2, generator=generator) * 2 - 1) * max_shift
-    return replace(batch, x=se2_transform(batch.x, batch.var_class, batch.batch, half + jitter, shift.to(batch.x.dtype)),
-                   nlp_ids=list(batch.nlp_ids))
+    return _moved(batch, half + jitter, shift)
+
+
+def _moved(batch: GraphBatch, theta: torch.Tensor, shift: torch.Tensor) -> GraphBatch:
+    """A copy of ``batch`` with graph ``g`` moved by ``theta[g]``, ``shift[g]`` (:func:`se2_transform`)."""
+    x = se2_transform(batch.x, batch.var_class, batch.batch, theta.to(batch.x.dtype), shift.to(batch.x.dtype))
+    return replace(batch, x=x, nlp_ids=list(batch.nlp_ids))
+
+
+#: training-time augmentations by ``TrainConfig.augment`` name (besides ``"none"``)
+AUGMENTATIONS = {"half-turn": half_turn_augment, "se2": se2_augment}

@@ -115,9 +115,6 @@ class TrainConfig:
         return asdict(self)
 
 
-AUGMENTATIONS = ("none", "half-turn", "se2")
-
-
 def default_augment(model: str) -> str:
     """The augmentation ``fnlp-bench train`` and ``reproduce`` use: ``half-turn`` for the GNN, ``none``
     for the MLP baselines (not implemented there: their entity and scene encodings would have to move
@@ -313,15 +310,15 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
     n1, n0 = int((ys >= 0.5).sum()), int((ys < 0.5).sum())
     w0 = float(config.infeasible_weight) if config.infeasible_weight is not None else (n1 / n0 if n0 else 1.0)
 
-    if config.augment not in AUGMENTATIONS:
-        raise UserError(f"unknown augmentation {config.augment!r}; use {', '.join(AUGMENTATIONS)}")
+    from .torchdata import AUGMENTATIONS
+
+    if config.augment != "none" and config.augment not in AUGMENTATIONS:
+        raise UserError(f"unknown augmentation {config.augment!r}; use {', '.join(['none', *AUGMENTATIONS])}")
     if config.augment != "none" and config.model != "gnn":
         raise UserError(f"augment={config.augment} is implemented for the gnn only, not {config.model}; "
                         "use augment=none")
     aug_gen = torch.Generator().manual_seed(config.seed)
-    if config.augment != "none":
-        from .torchdata import half_turn_augment, se2_augment
-        augment = {"se2": se2_augment, "half-turn": half_turn_augment}[config.augment]
+    augment = AUGMENTATIONS.get(config.augment)
 
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
@@ -337,7 +334,7 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
         loss_sum, n_b = 0.0, 0
         for chunk in _batches(perm, config.batch_size):
             b = source.batch(chunk)
-            if config.augment != "none":
+            if augment is not None:
                 b = augment(b, aug_gen)
             b = _to(b, config.device)
             loss = weighted_bce(forward(model, b), b.y, w0)
