@@ -486,13 +486,26 @@ def main() -> None:
     except typer.Abort:
         typer.echo("aborted", err=True)
         sys.exit(1)
-    except Exception as e:  # click usage errors
-        import click
-
-        if isinstance(e, click.ClickException):
+    except Exception as e:  # usage errors (unknown option, extra argument, bad value)
+        if isinstance(e, _click_exceptions()):
             e.show()
             sys.exit(2)
         raise
+
+
+def _click_exceptions() -> tuple[type, ...]:
+    """Click's exception base classes: click's own, and the copy that typer >= 0.20 vendors (its
+    commands raise that one)."""
+    import click
+
+    classes: list[type] = [click.ClickException]
+    try:
+        from typer._click.exceptions import ClickException as Vendored  # type: ignore[import-not-found]
+
+        classes.append(Vendored)
+    except ImportError:
+        pass
+    return tuple(classes)
 
 
 if __name__ == "__main__":

@@ -62,6 +62,16 @@ def test_unknown_names_exit_2(tmp_path):
     assert not (tmp_path / "d").exists() or not (tmp_path / "d" / "manifest.json").exists()
 
 
+def test_usage_errors_exit_2_without_traceback(tmp_path):
+    # an unknown option and an extra argument are click usage errors (raised by typer's vendored
+    # click in typer >= 0.20): the usage line and the message, exit 2, no traceback
+    for args, fragment in ((("generate", "--bogus"), "No such option: --bogus"),
+                           (("info", str(tmp_path / "a"), str(tmp_path / "b")), "unexpected extra argument")):
+        r = run(*args)
+        assert r.returncode == 2, r.stderr
+        assert fragment in r.stderr and "Traceback" not in r.stderr and r.stdout == ""
+
+
 def test_render_png(tmp_path):
     out = tmp_path / "scene.png"
     r = run("render", "--seed", "2", "--out", str(out), "--width", "160", "--height", "120")
