@@ -52,7 +52,8 @@ def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict
     spec = preset.split(split)
     s = instance_seed(seed, split, index)
     rng = np.random.default_rng(s)
-    scene = random_scene(rng, n_robots=spec.robots, n_blocks=spec.blocks, n_obstacles=spec.obstacles)
+    scene = random_scene(rng, n_robots=spec.robots, n_blocks=spec.blocks, n_obstacles=spec.obstacles,
+                         robot_layout=spec.robot_layout)
     length = int(rng.integers(spec.length[0], spec.length[1] + 1))
     actions = random_sequence(scene, length, rng)
     t0 = time.perf_counter()

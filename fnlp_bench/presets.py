@@ -35,6 +35,9 @@ class SplitSpec:
     blocks: int = 3
     obstacles: int = 2
     length: tuple[int, int] = (4, 7)  #: inclusive range of sequence lengths
+    #: robot bases: ``"slots"`` (fixed slots, jittered) or ``"random"`` (a random side and x per
+    #: robot); see :func:`fnlp_bench.scene.random_scene`
+    robot_layout: str = "slots"
 
 
 @dataclass(frozen=True)
@@ -60,16 +63,25 @@ class Preset:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["splits"] = {k: asdict(v) for k, v in self.splits.items()}
+        d["splits"] = {k: _split_dict(v) for k, v in self.splits.items()}
         return d
 
 
-def _standard(n_train: int, n_test: int) -> dict[str, SplitSpec]:
+def _split_dict(spec: SplitSpec) -> dict:
+    # The default layout is left out, so the configs of the presets made before the field existed
+    # (and the config.json of their datasets, checked on resume) stay what they were.
+    d = asdict(spec)
+    if d["robot_layout"] == "slots":
+        del d["robot_layout"]
+    return d
+
+
+def _standard(n_train: int, n_test: int, robot_layout: str = "slots") -> dict[str, SplitSpec]:
     return {
-        "train": SplitSpec(n_train),
-        "blocks": SplitSpec(n_test, blocks=5),
-        "robots": SplitSpec(n_test, robots=3),
-        "actions": SplitSpec(n_test, length=(8, 10)),
+        "train": SplitSpec(n_train, robot_layout=robot_layout),
+        "blocks": SplitSpec(n_test, blocks=5, robot_layout=robot_layout),
+        "robots": SplitSpec(n_test, robots=3, robot_layout=robot_layout),
+        "actions": SplitSpec(n_test, length=(8, 10), robot_layout=robot_layout),
     }
 
 
@@ -90,6 +102,9 @@ PRESETS: dict[str, Preset] = {
                     "affordable since labelling became ~3x faster)"),
         Preset("paper-v1", _standard(4800, 500), shard_size=16, budget_calls=800,
                note="paper scale: 4800 Train NLPs (as the paper), 500 per test split"),
+        Preset("quick-v3", _standard(384, 32, robot_layout="random"), shard_size=8, budget_calls=250,
+               note="quick-v2 with randomised robot bases (a random side of the table and x per robot, "
+                    "as the paper randomises robot positions): +Robots tests one more robot, not an unseen slot"),
     )
 }
 ALIASES = {"tiny": "tiny-v1", "quick": "quick-v2", "paper": "paper-v1"}

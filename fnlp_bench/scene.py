@@ -66,6 +66,19 @@ ROBOT_XY_JITTER = 0.05  # each of x, y + U(-j, j)
 ROBOT_YAW_JITTER = 0.1  # yaw + U(-j, j)
 MAX_ROBOTS = len(ROBOT_SLOTS)
 
+#: ``robot_layout="random"`` (paper §V-A: "the position of the objects, robots and tables is
+#: randomized"): each robot stands on one of the two long sides of the main table, chosen
+#: uniformly, the near side (y = -0.3, facing +y) or the far side (y = 0.45, facing -y), at x
+#: uniform in :data:`ROBOT_RANDOM_X`, with the same y / yaw jitter as the slots; bases at least
+#: :data:`ROBOT_MIN_SEPARATION` apart (rejection sampling, :data:`MAX_SAMPLING_TRIES`).
+ROBOT_LAYOUTS: tuple[str, ...] = ("slots", "random")
+ROBOT_SIDES: tuple[tuple[float, float], ...] = ((-0.3, math.pi / 2), (0.45, -math.pi / 2))
+ROBOT_RANDOM_X: tuple[float, float] = (-0.6, 0.6)
+ROBOT_MIN_SEPARATION = 0.6
+#: Robots on opposite sides face each other 0.75 m apart: at home (0.51 m reach forward) their arms
+#: would touch for |dx| < 0.15 m, a trivial keyframe-0 conflict, so such pairs keep |dx| >= this.
+ROBOT_FACING_MIN_DX = 0.3
+
 #: Blocks: nominal full extents, relative jitter per dimension, cap on sx (grasp across x).
 BLOCK_SIZE: tuple[float, float, float] = (0.06, 0.15, 0.09)
 BLOCK_SIZE_JITTER = 0.10  # each dimension scaled by U(1 - j, 1 + j)
@@ -585,6 +598,31 @@ def _parse_object(d: Any, where: str) -> Object:
 # ----------------------------------------------------------------------------------------
 # Random scenes
 # ----------------------------------------------------------------------------------------
+def _random_robot_layout(rng: np.random.Generator, n: int, z: float) -> list[Robot]:
+    """``robot_layout="random"``: whole layouts are drawn (4 draws per robot: side, x, y jitter,
+    yaw jitter) until every pair keeps :data:`ROBOT_MIN_SEPARATION` and, on opposite sides,
+    :data:`ROBOT_FACING_MIN_DX` (about 41 % of 2-robot and 4 % of 3-robot draws pass)."""
+    for _ in range(MAX_SAMPLING_TRIES):
+        robots, sides = [], []
+        for i in range(n):
+            side = int(rng.integers(len(ROBOT_SIDES)))
+            sy, syaw = ROBOT_SIDES[side]
+            robots.append(Robot(
+                name=f"r{i}",
+                x=float(rng.uniform(*ROBOT_RANDOM_X)),
+                y=float(sy + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
+                z=z,
+                yaw=float(syaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)),
+            ))
+            sides.append(side)
+        if all(math.hypot(a.x - b.x, a.y - b.y) >= ROBOT_MIN_SEPARATION
+               and (sa == sb or abs(a.x - b.x) >= ROBOT_FACING_MIN_DX)
+               for i, (a, sa) in enumerate(zip(robots, sides)) for b, sb in zip(robots[:i], sides[:i])):
+            return robots
+    raise UserError(f"random_scene: could not lay out {n} robots >= {ROBOT_MIN_SEPARATION:g} m apart after "
+                    f"{MAX_SAMPLING_TRIES} tries; use fewer robots")
+
+
 def random_scene(
     rng: np.random.Generator | int | None = None,
     n_robots: int = 2,
@@ -593,6 +631,7 @@ def random_scene(
     n_pads: int = 2,
     *,
     seed: int | None = None,
+    robot_layout: str = "slots",
 ) -> Scene:
     """Sample a random benchmark scene (deterministic given the generator state / seed).
 
@@ -609,7 +648,13 @@ def random_scene(
     * Robots ``"r0"``, ``"r1"`` at (-0.4, -0.3) and (0.4, -0.3), yaw pi/2 (facing +y); ``"r2"``
       at (0, 0.45), yaw -pi/2 (:data:`ROBOT_SLOTS`); x, y jittered by U(-0.05, 0.05)
       (:data:`ROBOT_XY_JITTER`), yaw by U(-0.1, 0.1) (:data:`ROBOT_YAW_JITTER`); z = 0.6.
-      At most 3 robots (:data:`MAX_ROBOTS`).
+      At most 3 robots (:data:`MAX_ROBOTS`).  With ``robot_layout="random"`` each robot
+      instead takes a side of the table uniformly (near: y = -0.3, yaw pi/2; far: y = 0.45,
+      yaw -pi/2; :data:`ROBOT_SIDES`) and x ~ U(-0.6, 0.6) (:data:`ROBOT_RANDOM_X`), with the
+      same jitter, the whole layout resampled until every two bases are >= 0.6 m apart
+      (:data:`ROBOT_MIN_SEPARATION`) and two robots on opposite sides are >= 0.3 m apart in x
+      (:data:`ROBOT_FACING_MIN_DX`: their arms at home would touch); draws per try are fixed
+      (side, x, y jitter, yaw jitter).
     * Blocks ``"b0"``, ...: nominal 0.06 x 0.15 x 0.09 (:data:`BLOCK_SIZE`), each dimension
       scaled by U(0.9, 1.1) (:data:`BLOCK_SIZE_JITTER`), sx capped at 0.066
       (:data:`BLOCK_MAX_SX`) so the 0.08 m finger span grasps across x.
@@ -658,18 +703,23 @@ def random_scene(
         top_z=float(MAIN_TABLE_TOP_Z),
     )
 
-    robots = []
-    for i in range(n_robots):
-        sx, sy, syaw = ROBOT_SLOTS[i]
-        robots.append(
-            Robot(
-                name=f"r{i}",
-                x=float(sx + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
-                y=float(sy + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
-                z=main.top_z,
-                yaw=float(syaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)),
+    if robot_layout not in ROBOT_LAYOUTS:
+        raise UserError(f"random_scene: unknown robot_layout {robot_layout!r}; use one of {', '.join(ROBOT_LAYOUTS)}")
+    robots: list[Robot] = []
+    if robot_layout == "slots":
+        for i in range(n_robots):
+            sx, sy, syaw = ROBOT_SLOTS[i]
+            robots.append(
+                Robot(
+                    name=f"r{i}",
+                    x=float(sx + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
+                    y=float(sy + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
+                    z=main.top_z,
+                    yaw=float(syaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)),
+                )
             )
-        )
+    else:
+        robots = _random_robot_layout(rng, n_robots, main.top_z)
 
     placed: list[tuple[float, float, float, float, float]] = []
     table_fp = main.footprint()

@@ -43,6 +43,10 @@ def test_registry_is_consistent():
     assert get_preset("quick").splits["blocks"].blocks == 5
     with pytest.raises(UserError, match="did you mean 'quick'"):
         get_preset("quik")
+    # the robot layout is part of a preset's config only where it is not the default, so the
+    # config.json of datasets generated before the field existed still match on resume
+    assert "robot_layout" not in PRESETS["quick-v2"].to_dict()["splits"]["train"]
+    assert {s["robot_layout"] for s in PRESETS["quick-v3"].to_dict()["splits"].values()} == {"random"}
 
 
 def test_instance_seeds_distinct_and_stable():

@@ -205,3 +205,41 @@ def test_from_json_accepts_ints():
     d["tables"][0]["x"] = 0
     s = Scene.from_json(json.dumps(d))
     assert isinstance(s.tables[0].x, float)
+
+
+def test_random_robot_layout_keeps_its_rules_and_covers_both_sides():
+    from fnlp_bench import robot as rb
+    from fnlp_bench.scene import ROBOT_FACING_MIN_DX, ROBOT_MIN_SEPARATION, ROBOT_RANDOM_X
+
+    sides, xs = set(), []
+    for seed in range(60):
+        scene = random_scene(seed, n_robots=2 + seed % 2, robot_layout="random")
+        scene.validate()
+        assert random_scene(seed, n_robots=2 + seed % 2, robot_layout="random") == scene  # seeded
+        for r in scene.robots:
+            near = r.y < 0
+            sides.add(near)
+            xs.append(r.x)
+            assert ROBOT_RANDOM_X[0] <= r.x <= ROBOT_RANDOM_X[1]
+            assert abs(r.yaw - (math.pi / 2 if near else -math.pi / 2)) <= 0.1 + 1e-12
+        for i, a in enumerate(scene.robots):
+            for b in scene.robots[:i]:
+                assert math.hypot(a.x - b.x, a.y - b.y) >= ROBOT_MIN_SEPARATION
+                if (a.y < 0) != (b.y < 0):
+                    assert abs(a.x - b.x) >= ROBOT_FACING_MIN_DX
+                # the reason for the rules: the arms at home (keyframe 0, fixed) never touch,
+                # checked on the collision-sphere model
+                ca, _ = rb.sphere_centers(rb.HOME, rb.base_transform(a.x, a.y, a.z, a.yaw), False)
+                cb, _ = rb.sphere_centers(rb.HOME, rb.base_transform(b.x, b.y, b.z, b.yaw), False)
+                rad = rb.PANDA_SPHERES.radius
+                gap = np.linalg.norm(ca[0][:, None] - cb[0][None], axis=-1) - rad[:, None] - rad[None]
+                assert gap.min() > 0.05
+    assert sides == {True, False}
+    assert min(xs) < -0.4 and max(xs) > 0.4 and any(abs(x) < 0.1 for x in xs)
+
+
+def test_slots_layout_is_the_default_and_unknown_layouts_are_refused():
+    assert random_scene(3) == random_scene(3, robot_layout="slots")
+    assert random_scene(3, robot_layout="random") != random_scene(3)
+    with pytest.raises(UserError, match="unknown robot_layout 'grid'; use one of slots, random"):
+        random_scene(3, robot_layout="grid")
