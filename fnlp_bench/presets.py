@@ -102,12 +102,16 @@ PRESETS: dict[str, Preset] = {
                     "affordable since labelling became ~3x faster)"),
         Preset("paper-v1", _standard(4800, 500), shard_size=16, budget_calls=800,
                note="paper scale: 4800 Train NLPs (as the paper), 500 per test split"),
-        Preset("quick-v3", _standard(384, 32, robot_layout="random"), shard_size=8, budget_calls=250,
-               note="quick-v2 with randomised robot bases (a random side of the table and x per robot, "
-                    "as the paper randomises robot positions): +Robots tests one more robot, not an unseen slot"),
+        Preset("quick-v3", _standard(192, 64), shard_size=8, budget_calls=250,
+               note="quick-v2 with test splits of 64 NLPs (32 moved infeasible accuracy by +-10 points); "
+                    "its Train split and the first 32 NLPs of each test split are quick-v2's, byte for byte"),
+        Preset("quick-randrobots-v1", _standard(384, 32, robot_layout="random"), shard_size=8, budget_calls=250,
+               note="experimental: randomised robot bases (a random side of the table and x per robot, as the "
+                    "paper randomises robot positions), 384 Train NLPs; +Robots tests one more robot, not an "
+                    "unseen slot"),
     )
 }
-ALIASES = {"tiny": "tiny-v1", "quick": "quick-v2", "paper": "paper-v1"}
+ALIASES = {"tiny": "tiny-v1", "quick": "quick-v3", "paper": "paper-v1"}
 
 
 def get_preset(name: str) -> Preset:

@@ -9,6 +9,7 @@ opened lazily in each process, so ``num_workers > 0`` is safe.
 from __future__ import annotations
 
 import json
+import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -299,5 +300,110 @@ def _moved(batch: GraphBatch, theta: torch.Tensor, shift: torch.Tensor) -> Graph
     return replace(batch, x=x, nlp_ids=list(batch.nlp_ids))
 
 
+def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
+    """A copy of ``batch`` in which graph ``g`` gets one more robot, idle (no action), at base pose
+    ``base[g] = (x, y, yaw)`` (m, rad; z = 0.6, the table height), where ``base[g]`` is finite; rows of
+    NaN add nothing.
+
+    Exactly what :func:`fnlp_bench.nlp.build_nlp` adds for such a robot (tested against it): a
+    ``q`` variable per keyframe (class ``robot``, ``z^0`` geometry ``(x, y, 0.6, cos yaw, sin yaw,
+    1 at keyframe 0)``, label 1), a robot-object ``Collision`` ``(q_new[t], A[o,t])`` per object and
+    keyframe, and a robot-robot ``Collision`` ``(q_r[t], q_new[t])`` per other robot and keyframe
+    (keyed ``Collision/robot-object`` and ``Collision/robot-robot`` in a by-subtype batch).  A robot
+    far enough from everything the others can reach leaves every MIS as it was (its ``q`` can stay at
+    home, so its constraints are never needed for infeasibility), so the labels stay valid.
+    """
+    from .nlp import FEATURE_DIM, VARIABLE_CLASSES
+
+    robot, absolute = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("abs")
+    g0 = len(VARIABLE_CLASSES)
+    xs, ys, ts, cls, gs, new_edges_ro, new_edges_rr = [], [], [], [], [], [], []
+    sizes = (batch.ptr[1:] - batch.ptr[:-1]).tolist()
+    shift, acc = [], 0  # new index = old index + shift[graph]
+    t_np, c_np = batch.t.tolist(), batch.var_class.tolist()
+    for g in range(batch.n_graphs):
+        shift.append(acc)
+        if not bool(torch.isfinite(base[g]).all()):
+            continue
+        lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
+        T = max(t_np[lo:hi])
+        bx, by, byaw = (float(v) for v in base[g])
+        for t in range(T + 1):
+            row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
+            row[robot] = 1.0
+            row[g0:g0 + 6] = torch.tensor([bx, by, 0.6, math.cos(byaw), math.sin(byaw), 1.0 if t == 0 else 0.0])
+            xs.append(row)
+            ts.append(t)
+            gs.append(g)
+            new = ("new", g, t)
+            for i in range(lo, hi):
+                if t_np[i] == t and c_np[i] == absolute:
+                    new_edges_ro.append((new, i))
+                elif t_np[i] == t and c_np[i] == robot:
+                    new_edges_rr.append((i, new))
+        acc += T + 1
+    if not xs:
+        return replace(batch, nlp_ids=list(batch.nlp_ids))
+    shift_t = torch.tensor(shift, dtype=torch.long)
+    new_sizes = torch.tensor(sizes, dtype=torch.long) + torch.bincount(torch.tensor(gs), minlength=batch.n_graphs)
+    ptr = torch.zeros(batch.n_graphs + 1, dtype=torch.long)
+    ptr[1:] = torch.cumsum(new_sizes, 0)
+    old_pos = torch.arange(batch.x.shape[0]) + shift_t[batch.batch]
+    # new variables of graph g follow its old ones, in keyframe order
+    new_pos, seen = [], {}
+    for g, t in zip(gs, ts):
+        k = seen.get(g, 0)
+        seen[g] = k + 1
+        new_pos.append(int(ptr[g]) + sizes[g] + k)
+    n_total = int(ptr[-1])
+    x = torch.zeros(n_total, batch.x.shape[1], dtype=batch.x.dtype)
+    x[old_pos] = batch.x
+    x[new_pos] = torch.stack(xs)
+    y = torch.ones(n_total, dtype=batch.y.dtype)
+    y[old_pos] = batch.y
+    tt = torch.zeros(n_total, dtype=batch.t.dtype)
+    tt[old_pos] = batch.t
+    tt[new_pos] = torch.tensor(ts, dtype=batch.t.dtype)
+    vc = torch.full((n_total,), robot, dtype=batch.var_class.dtype)
+    vc[old_pos] = batch.var_class
+    bb = torch.repeat_interleave(torch.arange(batch.n_graphs), new_sizes)
+    where = {("new", g, t): p for (g, t), p in zip(zip(gs, ts), new_pos)}
+
+    def pos(v) -> int:
+        return where[v] if isinstance(v, tuple) else int(old_pos[v])
+
+    edges = {}
+    for key, e in batch.edges.items():
+        edges[key] = torch.where(e >= 0, old_pos[e.clamp(min=0)], e)
+    for key, rows in (("robot-object", new_edges_ro), ("robot-robot", new_edges_rr)):
+        target = f"Collision/{key}" if "Collision" not in edges else "Collision"
+        add = torch.tensor([[pos(a), pos(b)] for a, b in rows], dtype=torch.long).reshape(-1, 2)
+        cur = edges.get(target, torch.full((0, 2), -1, dtype=torch.long))
+        if cur.shape[1] > 2:
+            add = torch.cat([add, torch.full((add.shape[0], cur.shape[1] - 2), -1, dtype=torch.long)], 1)
+        edges[target] = torch.cat([cur, add], 0)
+    return GraphBatch(x=x, y=y, batch=bb, edges=edges, t=tt, var_class=vc, ptr=ptr, feasible=batch.feasible.clone(),
+                      n_graphs=batch.n_graphs, nlp_ids=list(batch.nlp_ids))
+
+
+def idle_robot_augment(batch: GraphBatch, generator: torch.Generator, p: float = 0.5,
+                       radius: tuple[float, float] = (3.0, 4.0)) -> GraphBatch:
+    """:func:`half_turn_augment`, then, with probability ``p`` per scene, one more robot, idle, at a
+    distance ``U(radius)`` m from the table centre in a uniform direction, facing a uniform yaw
+    (:func:`add_idle_robots`).  At 3 m or more, neither the idle arm at home (0.51 m forward reach) nor
+    anything the scene's own arms can reach or hold (within about 1.8 m of the centre) can touch, so
+    the labels stay valid; the GNN sees graphs with three robots and learns that the extra
+    ``Collision`` messages of a robot that is far away do not matter."""
+    batch = half_turn_augment(batch, generator)
+    n = batch.n_graphs
+    add = torch.rand(n, generator=generator) < p
+    rho = radius[0] + torch.rand(n, generator=generator) * (radius[1] - radius[0])
+    phi = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    yaw = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    base = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi), yaw], 1)
+    base[~add] = float("nan")
+    return add_idle_robots(batch, base)
+
+
 #: training-time augmentations by ``TrainConfig.augment`` name (besides ``"none"``)
-AUGMENTATIONS = {"half-turn": half_turn_augment, "se2": se2_augment}
+AUGMENTATIONS = {"half-turn": half_turn_augment, "idle-robot": idle_robot_augment, "se2": se2_augment}

@@ -91,9 +91,10 @@ class TrainConfig:
     """Training-time augmentation (GNN only, besides ``none``): ``half-turn`` (each training scene turned
     by π about the world z axis with probability 1/2, then moved by a small random rigid motion,
     :func:`fnlp_bench.torchdata.half_turn_augment`;
-    the GNN's default, :func:`default_augment`) or ``se2`` (a random rigid motion of the plane,
-    :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN from learning geometry at scale, see
-    ``baselines/README.md``)."""
+    the GNN's default, :func:`default_augment`), ``idle-robot`` (``half-turn``, then with probability
+    1/2 one more robot, idle and 3-4 m away, :func:`fnlp_bench.torchdata.idle_robot_augment`) or ``se2``
+    (a random rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN
+    from learning geometry at scale, see ``baselines/README.md``)."""
     device: str = "cpu"
     """torch device."""
 

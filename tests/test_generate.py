@@ -36,7 +36,7 @@ def test_registry_is_consistent():
     for name, p in PRESETS.items():
         assert p.name == name and set(p.splits) == set(SPLITS)
         assert 0 < p.n_val() < p.splits["train"].n
-    assert get_preset("quick").name == "quick-v2"
+    assert get_preset("quick").name == "quick-v3"
     assert get_preset("paper").splits["train"].n == 4800
     assert get_preset("paper").splits["actions"].length == (8, 10)
     assert get_preset("quick").splits["robots"].robots == 3
@@ -46,7 +46,7 @@ def test_registry_is_consistent():
     # the robot layout is part of a preset's config only where it is not the default, so the
     # config.json of datasets generated before the field existed still match on resume
     assert "robot_layout" not in PRESETS["quick-v2"].to_dict()["splits"]["train"]
-    assert {s["robot_layout"] for s in PRESETS["quick-v3"].to_dict()["splits"].values()} == {"random"}
+    assert {s["robot_layout"] for s in PRESETS["quick-randrobots-v1"].to_dict()["splits"].values()} == {"random"}
 
 
 def test_instance_seeds_distinct_and_stable():
@@ -197,6 +197,18 @@ def test_labels_of_a_released_preset_are_unchanged():
         rec, _ = make_record(preset, ref["split"], r["index"], ref["seed"])
         got = {k: rec["labelling"][k] for k in r["labelling"]}
         assert (rec["feasible"], rec["mis"], got) == (r["feasible"], r["mis"], r["labelling"]), rec["nlp_id"]
+
+
+def test_quick_v3_repeats_quick_v2_where_they_overlap():
+    """quick-v3 only enlarges quick-v2's test splits: an NLP index present in both is the same record
+    (seeds depend on (seed, split, index) only, and the recipes agree)."""
+    from fnlp_bench.generate import make_record
+
+    for split in ("train", "robots"):
+        a, _ = make_record(get_preset("quick-v2"), split, 1, 0)
+        b, _ = make_record(get_preset("quick-v3"), split, 1, 0)
+        assert a["scene_json"] == b["scene_json"] and a["mis"] == b["mis"] and a["labelling"] == b["labelling"]
+        assert np.array_equal(a["features"], b["features"])
 
 
 def test_bench_generate_counts_the_prefix_and_projects_the_preset(reference, tmp_path):

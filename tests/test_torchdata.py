@@ -206,3 +206,115 @@ def test_by_subtype_keys_each_constraint_by_its_subtype(cache, in_memory):
         got = {k: [[v for v in row if v >= 0] for row in e.tolist()] for k, e in ds[i].edges.items()}
         assert got == want  # same rows, file order, under type/subtype keys (Equal has none)
     ds.close()
+
+
+def _graph_of(nlp, y=None):
+    """A Graph straight from a FactoredNLP (no cache file): features, keyframes, classes, the
+    non-unary constraints by type."""
+    from fnlp_bench.torchdata import Graph
+
+    idx = {v.name: i for i, v in enumerate(nlp.variables)}
+    edges: dict = {}
+    for c in nlp.constraints:
+        if len(c.variables) > 1:
+            edges.setdefault(c.type, []).append([idx[n] for n in c.variables])
+    w = {k: max(len(r) for r in v) for k, v in edges.items()}
+    n = len(nlp.variables)
+    return Graph(x=torch.from_numpy(nlp.features()), y=torch.ones(n) if y is None else y,
+                 t=torch.tensor([v.t for v in nlp.variables]),
+                 var_class=torch.tensor([VARIABLE_CLASSES.index(v.cls) for v in nlp.variables]),
+                 edges={k: torch.tensor([r + [-1] * (w[k] - len(r)) for r in v]) for k, v in edges.items()},
+                 feasible=True, nlp_id="g", index=0)
+
+
+def _far_robot_scene(scene, x, y, yaw):
+    import dataclasses
+
+    from fnlp_bench.scene import Robot, Table
+
+    far = Table("far", x, y, 0.0, (0.6, 0.6, 0.1), 0.6)
+    return dataclasses.replace(scene, tables=(*scene.tables, far),
+                               robots=(*scene.robots, Robot(f"r{len(scene.robots)}", x, y, 0.6, yaw)))
+
+
+@pytest.mark.parametrize("seed", [1, 4])
+def test_idle_robot_is_what_build_nlp_adds_for_a_robot_without_actions(seed):
+    """add_idle_robots on the graph of a scene equals the graph build_nlp makes for the same scene with
+    one more robot (on its own table, far away) that no action uses: the same variables with the same
+    features, the same non-unary constraints (matched by variable name); the old graph's order kept."""
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.scene import random_scene
+    from fnlp_bench.sequences import random_sequence
+    from fnlp_bench.torchdata import add_idle_robots, collate_graphs
+
+    rng = np.random.default_rng(seed)
+    scene = random_scene(rng, n_robots=2)
+    acts = random_sequence(scene, 3, rng)
+    bx, by, byaw = 3.2 * np.cos(0.7 + seed), 3.2 * np.sin(0.7 + seed), -1.1 + seed
+    a = build_nlp(scene, acts)
+    b = build_nlp(_far_robot_scene(scene, bx, by, byaw), acts)
+    other = collate_graphs([_graph_of(a), _graph_of(a)])  # the second graph stays as it was
+    out = add_idle_robots(other, torch.tensor([[bx, by, byaw], [float("nan")] * 3], dtype=torch.float32))
+    T = a.n_keyframes - 1
+    new = f"r{len(scene.robots)}"
+    names = [v.name for v in a.variables] + [f"q[{new},{t}]" for t in range(T + 1)]
+    n = len(names)
+    assert out.ptr.tolist() == [0, n, n + len(a.variables)] and out.n_graphs == 2
+    assert torch.equal(out.x[n:], other.x[other.ptr[1]:]) and torch.equal(out.x[:len(a.variables)], other.x[:len(a.variables)])
+    want = {v.name: torch.from_numpy(row) for v, row in zip(b.variables, b.features())}
+    assert sorted(names) == sorted(want)
+    for i, name in enumerate(names):
+        assert torch.allclose(out.x[i], want[name], atol=1e-6), name
+        assert int(out.t[i]) == b.variable(name).t and int(out.var_class[i]) == VARIABLE_CLASSES.index(b.variable(name).cls)
+    assert torch.all(out.y[len(a.variables):n] == 1)
+    got_edges = {k: sorted(tuple(names[j] for j in row if j >= 0) for row in e.tolist() if row[0] < n)
+                 for k, e in out.edges.items()}
+    want_edges: dict = {}
+    for c in b.constraints:
+        if len(c.variables) > 1:
+            want_edges.setdefault(c.type, []).append(tuple(c.variables))
+    assert got_edges == {k: sorted(v) for k, v in want_edges.items()}
+    assert len(got_edges["Collision"]) > len([c for c in a.constraints if c.type == "Collision" and len(c.variables) > 1])
+
+
+def test_idle_robot_augment_is_seeded_and_adds_robots_to_about_half_the_scenes(cache):
+    path, recs = cache
+    from fnlp_bench.torchdata import idle_robot_augment
+
+    ds = FNLPDataset(path)
+    batch = collate_graphs([ds[i] for i in range(len(ds))])
+    a = idle_robot_augment(batch, torch.Generator().manual_seed(0), p=0.5)
+    b = idle_robot_augment(batch, torch.Generator().manual_seed(0), p=0.5)
+    assert torch.equal(a.x, b.x) and torch.equal(a.ptr, b.ptr)
+    grown = [(a.ptr[g + 1] - a.ptr[g]) > (batch.ptr[g + 1] - batch.ptr[g]) for g in range(batch.n_graphs)]
+    assert any(grown) and not all(grown)
+    robot = VARIABLE_CLASSES.index("robot")
+    for g in range(batch.n_graphs):
+        lo, hi = int(a.ptr[g]), int(a.ptr[g + 1])
+        extra = (hi - lo) - int(batch.ptr[g + 1] - batch.ptr[g])
+        if extra:
+            assert extra == int(batch.t[batch.ptr[g]:batch.ptr[g + 1]].max()) + 1
+            new = a.x[hi - extra:hi]
+            assert torch.all(a.var_class[hi - extra:hi] == robot)
+            r = torch.hypot(new[:, len(VARIABLE_CLASSES)], new[:, len(VARIABLE_CLASSES) + 1])
+            assert torch.all((r >= 3.0 - 1e-5) & (r <= 4.0 + 1e-5))
+        assert torch.equal(a.y[lo:hi][: int(batch.ptr[g + 1] - batch.ptr[g])], batch.y[batch.ptr[g]:batch.ptr[g + 1]])
+
+
+def test_an_idle_far_robot_leaves_the_labels_as_they_were():
+    """The reason idle_robot_augment may keep the labels: an infeasible NLP relabelled with a fourth
+    entity, a robot 3.2 m away that no action uses, has the same MIS (by variable name), and its
+    new variables are in none."""
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.oracle import label_nlp
+    from fnlp_bench.scene import random_scene
+    from fnlp_bench.sequences import random_sequence
+
+    rng = np.random.default_rng(5)
+    scene = random_scene(rng, n_robots=2)
+    acts = random_sequence(scene, 3, rng)
+    a = build_nlp(scene, acts)
+    b = build_nlp(_far_robot_scene(scene, 3.2 * np.cos(5.0), 3.2 * np.sin(5.0), 1.5), acts)
+    la, lb = (label_nlp(n, max_mis=10, budget_calls=250, seed=5, restarts=3) for n in (a, b))
+    assert not la.feasible and not lb.feasible and la.mis  # MIS are sets of variable names
+    assert sorted(sorted(m) for m in la.mis) == sorted(sorted(m) for m in lb.mis)
