@@ -282,10 +282,11 @@ def half_turn_augment(batch: GraphBatch, generator: torch.Generator, max_angle: 
     rotation ``U(-max_angle, max_angle)`` rad, shift ``U(-max_shift, max_shift)^2`` m
     (:func:`se2_transform`).
 
-    This is the GNN's default augmentation.  Like any rigid motion it leaves feasibility and labels
-    unchanged; it shows the model arms on the far side of the table facing −y, near where +Robots puts
-    its third arm, while keeping the rotations few enough for the GNN to learn metric geometry at the
-    paper prefix's scale, which uniform rotations (:func:`se2_augment`) prevent (``baselines/README.md``).
+    The GNN's default augmentation (:func:`idle_robot_augment`) starts with it.  Like any rigid motion
+    it leaves feasibility and labels unchanged; it shows the model arms on the far side of the table
+    facing −y, near where +Robots puts its third arm, while keeping the rotations few enough for the GNN
+    to learn metric geometry at the paper prefix's scale, which uniform rotations (:func:`se2_augment`)
+    prevent (``baselines/README.md``).
     """
     n = batch.n_graphs
     half = (torch.rand(n, generator=generator) < 0.5).to(batch.x.dtype) * torch.pi

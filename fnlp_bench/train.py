@@ -91,8 +91,9 @@ class TrainConfig:
     """Training-time augmentation (GNN only, besides ``none``): ``half-turn`` (each training scene turned
     by π about the world z axis with probability 1/2, then moved by a small random rigid motion,
     :func:`fnlp_bench.torchdata.half_turn_augment`;
-    the GNN's default, :func:`default_augment`), ``idle-robot`` (``half-turn``, then with probability
-    1/2 one more robot, idle and 3-4 m away, :func:`fnlp_bench.torchdata.idle_robot_augment`) or ``se2``
+    the GNN's default until 2026-12-14), ``idle-robot`` (``half-turn``, then with probability 1/2 one
+    more robot, idle and 3-4 m away, :func:`fnlp_bench.torchdata.idle_robot_augment`; the GNN's
+    default, :func:`default_augment`) or ``se2``
     (a random rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN
     from learning geometry at scale, see ``baselines/README.md``)."""
     device: str = "cpu"
@@ -117,10 +118,11 @@ class TrainConfig:
 
 
 def default_augment(model: str) -> str:
-    """The augmentation ``fnlp-bench train`` and ``reproduce`` use: ``half-turn`` for the GNN, ``none``
-    for the MLP baselines (not implemented there: their entity and scene encodings would have to move
-    too), which therefore train exactly as in the paper."""
-    return "half-turn" if str(model).lower() == "gnn" else "none"
+    """The augmentation ``fnlp-bench train`` and ``reproduce`` use: ``idle-robot`` (the half turn plus,
+    in half the scenes, an idle far robot) for the GNN, ``none`` for the MLP baselines (not
+    implemented there: their entity and scene encodings would have to move too), which therefore
+    train exactly as in the paper."""
+    return "idle-robot" if str(model).lower() == "gnn" else "none"
 
 
 # ----------------------------------------------------------------------------------------------

@@ -276,19 +276,20 @@ def test_se2_augmentation_is_seeded_changes_training_and_is_gnn_only(data, tmp_p
         train(_fast("gnn", augment="mirror"), d, tmp_path / "x", progress=False)
 
 
-def test_half_turn_augmentation_is_the_gnn_default_seeded_and_gnn_only(data, tmp_path):
+@pytest.mark.parametrize("augment", ["half-turn", "idle-robot"])
+def test_augmentations_are_seeded_and_gnn_only(data, tmp_path, augment):
     from fnlp_bench.train import default_augment
 
     d, _ = data
-    assert (default_augment("gnn"), default_augment("mlp"), default_augment("mlp-seq")) == ("half-turn", "none", "none")
-    a = train(_fast("gnn", augment="half-turn"), d, tmp_path / "a", progress=False)
-    b = train(_fast("gnn", augment="half-turn"), d, tmp_path / "b", progress=False)
+    assert (default_augment("gnn"), default_augment("mlp"), default_augment("mlp-seq")) == ("idle-robot", "none", "none")
+    a = train(_fast("gnn", augment=augment), d, tmp_path / "a", progress=False)
+    b = train(_fast("gnn", augment=augment), d, tmp_path / "b", progress=False)
     plain = train(_fast("gnn"), d, tmp_path / "p", progress=False)
     assert _strip(a["history"]) == _strip(b["history"])
     assert [h["train_loss"] for h in a["history"]] != [h["train_loss"] for h in plain["history"]]
-    assert json.loads((tmp_path / "a" / "config.json").read_text())["augment"] == "half-turn"
+    assert json.loads((tmp_path / "a" / "config.json").read_text())["augment"] == augment
     with pytest.raises(UserError, match="gnn only"):
-        train(_fast("mlp-seq", augment="half-turn"), d, tmp_path / "m", progress=False)
+        train(_fast("mlp-seq", augment=augment), d, tmp_path / "m", progress=False)
 
 
 @pytest.mark.parametrize("model", ["gnn", "mlp", "mlp-seq"])
