@@ -370,7 +370,8 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
           patience: int = typer.Option(15, min=1),
           augment: str = typer.Option(None, help="none | half-turn (each training scene turned by pi about "
                                                  "world z with probability 1/2, plus a small jitter) | idle-robot (half-turn, "
-                                                 "then one more idle robot 3-4 m away in half the scenes) | se2 (random planar rigid "
+                                                 "then one more idle robot 3-4 m away in half the scenes) | idle-entities (idle-robot, "
+                                                 "then one more idle far block in half the scenes) | se2 (random planar rigid "
                                                  "motions); GNN only.  Default: idle-robot for gnn, none "
                                                  "otherwise."),
           messages: str = typer.Option("type", help="GNN: one Message network per constraint type, or per "

@@ -301,6 +301,52 @@ def _moved(batch: GraphBatch, theta: torch.Tensor, shift: torch.Tensor) -> Graph
     return replace(batch, x=x, nlp_ids=list(batch.nlp_ids))
 
 
+def _with_new_nodes(batch: GraphBatch, nodes: list[list[tuple[torch.Tensor, int, int]]],
+                    edges: list[tuple[int, str, tuple]]) -> GraphBatch:
+    """A copy of ``batch`` with, for graph ``g``, the variables ``nodes[g]`` (each ``(z0 row,
+    keyframe, class index)``, label 1) appended after its own, and the constraints ``edges`` (each
+    ``(graph, edge key, variables)``; a variable is an old global index or ``("new", k)``, the ``k``-th
+    new variable of that graph) appended in that order to their edge key, padded with -1."""
+    sizes = (batch.ptr[1:] - batch.ptr[:-1]).tolist()
+    extra = [len(n) for n in nodes]
+    shift = torch.tensor([0, *np.cumsum(extra)[:-1].tolist()], dtype=torch.long)
+    new_sizes = torch.tensor([a + b for a, b in zip(sizes, extra)], dtype=torch.long)
+    ptr = torch.zeros(batch.n_graphs + 1, dtype=torch.long)
+    ptr[1:] = torch.cumsum(new_sizes, 0)
+    n_total = int(ptr[-1])
+    old_pos = torch.arange(batch.x.shape[0]) + shift[batch.batch]
+    x = torch.zeros(n_total, batch.x.shape[1], dtype=batch.x.dtype)
+    y = torch.ones(n_total, dtype=batch.y.dtype)
+    tt = torch.zeros(n_total, dtype=batch.t.dtype)
+    vc = torch.zeros(n_total, dtype=batch.var_class.dtype)
+    x[old_pos], y[old_pos], tt[old_pos], vc[old_pos] = batch.x, batch.y, batch.t, batch.var_class
+    for g, ns in enumerate(nodes):
+        for k, (row, t, c) in enumerate(ns):
+            p = int(ptr[g]) + sizes[g] + k
+            x[p], tt[p], vc[p] = row, t, c
+    out_edges = {key: torch.where(e >= 0, old_pos[e.clamp(min=0)], e) for key, e in batch.edges.items()}
+    rows: dict[str, list[list[int]]] = {}
+    for g, key, vs in edges:
+        base = int(ptr[g]) + sizes[g]
+        rows.setdefault(key, []).append([base + v[1] if isinstance(v, tuple) else int(old_pos[v]) for v in vs])
+    for key, rs in rows.items():
+        cur = out_edges.get(key, torch.full((0, max(len(r) for r in rs)), -1, dtype=torch.long))
+        w = max([cur.shape[1], *(len(r) for r in rs)])
+        if cur.shape[1] < w:
+            cur = torch.cat([cur, torch.full((cur.shape[0], w - cur.shape[1]), -1, dtype=torch.long)], 1)
+        add = torch.tensor([r + [-1] * (w - len(r)) for r in rs], dtype=torch.long)
+        out_edges[key] = torch.cat([cur, add], 0)
+    return GraphBatch(x=x, y=y, batch=torch.repeat_interleave(torch.arange(batch.n_graphs), new_sizes),
+                      edges=out_edges, t=tt, var_class=vc, ptr=ptr, feasible=batch.feasible.clone(),
+                      n_graphs=batch.n_graphs, nlp_ids=list(batch.nlp_ids))
+
+
+def _edge_key(batch: GraphBatch, ctype: str, subtype: str) -> str:
+    """The edge key of a constraint in ``batch``: its type, or ``type/subtype`` in a by-subtype batch."""
+    return ctype if ctype in batch.edges or not any(k.startswith(ctype + "/") for k in batch.edges) \
+        else f"{ctype}/{subtype}"
+
+
 def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
     """A copy of ``batch`` in which graph ``g`` gets one more robot, idle (no action), at base pose
     ``base[g] = (x, y, yaw)`` (m, rad; z = 0.6, the table height), where ``base[g]`` is finite; rows of
@@ -318,73 +364,88 @@ def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
 
     robot, absolute = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("abs")
     g0 = len(VARIABLE_CLASSES)
-    xs, ys, ts, cls, gs, new_edges_ro, new_edges_rr = [], [], [], [], [], [], []
-    sizes = (batch.ptr[1:] - batch.ptr[:-1]).tolist()
-    shift, acc = [], 0  # new index = old index + shift[graph]
-    t_np, c_np = batch.t.tolist(), batch.var_class.tolist()
+    key_ro, key_rr = _edge_key(batch, "Collision", "robot-object"), _edge_key(batch, "Collision", "robot-robot")
+    t_all, c_all = batch.t.tolist(), batch.var_class.tolist()
+    nodes: list[list] = []
+    ro: list[tuple] = []
+    rr: list[tuple] = []
     for g in range(batch.n_graphs):
-        shift.append(acc)
+        nodes.append([])
         if not bool(torch.isfinite(base[g]).all()):
             continue
         lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
-        T = max(t_np[lo:hi])
         bx, by, byaw = (float(v) for v in base[g])
-        for t in range(T + 1):
+        for t in range(max(t_all[lo:hi]) + 1):
             row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
             row[robot] = 1.0
             row[g0:g0 + 6] = torch.tensor([bx, by, 0.6, math.cos(byaw), math.sin(byaw), 1.0 if t == 0 else 0.0])
-            xs.append(row)
-            ts.append(t)
-            gs.append(g)
-            new = ("new", g, t)
+            new = ("new", len(nodes[g]))
+            nodes[g].append((row, t, robot))
             for i in range(lo, hi):
-                if t_np[i] == t and c_np[i] == absolute:
-                    new_edges_ro.append((new, i))
-                elif t_np[i] == t and c_np[i] == robot:
-                    new_edges_rr.append((i, new))
-        acc += T + 1
-    if not xs:
-        return replace(batch, nlp_ids=list(batch.nlp_ids))
-    shift_t = torch.tensor(shift, dtype=torch.long)
-    new_sizes = torch.tensor(sizes, dtype=torch.long) + torch.bincount(torch.tensor(gs), minlength=batch.n_graphs)
-    ptr = torch.zeros(batch.n_graphs + 1, dtype=torch.long)
-    ptr[1:] = torch.cumsum(new_sizes, 0)
-    old_pos = torch.arange(batch.x.shape[0]) + shift_t[batch.batch]
-    # new variables of graph g follow its old ones, in keyframe order
-    new_pos, seen = [], {}
-    for g, t in zip(gs, ts):
-        k = seen.get(g, 0)
-        seen[g] = k + 1
-        new_pos.append(int(ptr[g]) + sizes[g] + k)
-    n_total = int(ptr[-1])
-    x = torch.zeros(n_total, batch.x.shape[1], dtype=batch.x.dtype)
-    x[old_pos] = batch.x
-    x[new_pos] = torch.stack(xs)
-    y = torch.ones(n_total, dtype=batch.y.dtype)
-    y[old_pos] = batch.y
-    tt = torch.zeros(n_total, dtype=batch.t.dtype)
-    tt[old_pos] = batch.t
-    tt[new_pos] = torch.tensor(ts, dtype=batch.t.dtype)
-    vc = torch.full((n_total,), robot, dtype=batch.var_class.dtype)
-    vc[old_pos] = batch.var_class
-    bb = torch.repeat_interleave(torch.arange(batch.n_graphs), new_sizes)
-    where = {("new", g, t): p for (g, t), p in zip(zip(gs, ts), new_pos)}
+                if t_all[i] == t and c_all[i] == absolute:
+                    ro.append((g, key_ro, (new, i)))
+                elif t_all[i] == t and c_all[i] == robot:
+                    rr.append((g, key_rr, (i, new)))
+    return _with_new_nodes(batch, nodes, ro + rr)
 
-    def pos(v) -> int:
-        return where[v] if isinstance(v, tuple) else int(old_pos[v])
 
-    edges = {}
-    for key, e in batch.edges.items():
-        edges[key] = torch.where(e >= 0, old_pos[e.clamp(min=0)], e)
-    for key, rows in (("robot-object", new_edges_ro), ("robot-robot", new_edges_rr)):
-        target = f"Collision/{key}" if "Collision" not in edges else "Collision"
-        add = torch.tensor([[pos(a), pos(b)] for a, b in rows], dtype=torch.long).reshape(-1, 2)
-        cur = edges.get(target, torch.full((0, 2), -1, dtype=torch.long))
-        if cur.shape[1] > 2:
-            add = torch.cat([add, torch.full((add.shape[0], cur.shape[1] - 2), -1, dtype=torch.long)], 1)
-        edges[target] = torch.cat([cur, add], 0)
-    return GraphBatch(x=x, y=y, batch=bb, edges=edges, t=tt, var_class=vc, ptr=ptr, feasible=batch.feasible.clone(),
-                      n_graphs=batch.n_graphs, nlp_ids=list(batch.nlp_ids))
+#: table height of an idle object's own table (m), as the scenes' tables (``scene.MAIN_TABLE_TOP_Z``)
+IDLE_TABLE_TOP_Z = 0.6
+#: an idle object's own table: full extents (m)
+IDLE_TABLE_SIZE = (0.6, 0.6, 0.1)
+
+
+def add_idle_objects(batch: GraphBatch, pose: torch.Tensor, size: torch.Tensor) -> GraphBatch:
+    """A copy of ``batch`` in which graph ``g`` gets one more box object, idle (no action uses it),
+    resting on its own table (top at 0.6 m, 0.6 x 0.6 m, centred under it, yaw 0) at world pose
+    ``pose[g] = (x, y, yaw)`` with full extents ``size[g]``, where ``pose[g]`` is finite.
+
+    Exactly what :func:`fnlp_bench.nlp.build_nlp` adds for such an object listed last in the scene
+    (tested against it): per keyframe an ``A`` (class ``abs``, ``z^0`` its size) and an ``a`` (class
+    ``rel_ref``: it never leaves its start, ``z^0`` its start pose ``(x, y, 0.6 + sz/2, cos, sin)`` and
+    size), a ``PoseDiff`` ``(A[t], a[t])`` per keyframe, an ``Equal`` ``(a[t-1], a[t])`` per keyframe
+    after the first, an object-object ``Collision`` ``(A_o[t], A_new[t])`` per other object and a
+    robot-object ``Collision`` ``(q_r[t], A_new[t])`` per robot.  Far from everything the robots can
+    reach, it changes no MIS (it can stay where it is), so the labels stay valid.
+    """
+    from .nlp import FEATURE_DIM, VARIABLE_CLASSES
+
+    robot, absolute = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("abs")
+    rel_ref = VARIABLE_CLASSES.index("rel_ref")
+    g0 = len(VARIABLE_CLASSES)
+    key_oo, key_ro = _edge_key(batch, "Collision", "object-object"), _edge_key(batch, "Collision", "robot-object")
+    key_pd, key_eq = _edge_key(batch, "PoseDiff", "table"), _edge_key(batch, "Equal", "")
+    t_all, c_all = batch.t.tolist(), batch.var_class.tolist()
+    nodes: list[list] = []
+    edges: list[tuple] = []
+    for g in range(batch.n_graphs):
+        nodes.append([])
+        if not bool(torch.isfinite(pose[g]).all()):
+            continue
+        lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
+        px, py, pyaw = (float(v) for v in pose[g])
+        sx, sy, sz = (float(v) for v in size[g])
+        prev_a = None
+        for t in range(max(t_all[lo:hi]) + 1):
+            a_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
+            a_row[rel_ref] = 1.0
+            a_row[g0:g0 + 8] = torch.tensor([px, py, IDLE_TABLE_TOP_Z + sz / 2, math.cos(pyaw), math.sin(pyaw),
+                                             sx, sy, sz])
+            A_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
+            A_row[absolute] = 1.0
+            A_row[g0:g0 + 3] = torch.tensor([sx, sy, sz])
+            A_new, a_new = ("new", len(nodes[g])), ("new", len(nodes[g]) + 1)
+            nodes[g] += [(A_row, t, absolute), (a_row, t, rel_ref)]
+            edges.append((g, key_pd, (A_new, a_new)))
+            if prev_a is not None:
+                edges.append((g, key_eq, (prev_a, a_new)))
+            prev_a = a_new
+            for i in range(lo, hi):
+                if t_all[i] == t and c_all[i] == absolute:
+                    edges.append((g, key_oo, (i, A_new)))
+                elif t_all[i] == t and c_all[i] == robot:
+                    edges.append((g, key_ro, (i, A_new)))
+    return _with_new_nodes(batch, nodes, edges)
 
 
 def idle_robot_augment(batch: GraphBatch, generator: torch.Generator, p: float = 0.5,
@@ -406,5 +467,39 @@ def idle_robot_augment(batch: GraphBatch, generator: torch.Generator, p: float =
     return add_idle_robots(batch, base)
 
 
+def idle_entities_augment(batch: GraphBatch, generator: torch.Generator, p: float = 0.5,
+                          radius: tuple[float, float] = (3.0, 4.0)) -> GraphBatch:
+    """:func:`idle_robot_augment`, then, with probability ``p`` per scene, one more block (block-sized:
+    0.06 x 0.15 x 0.09 m, each extent x U(0.9, 1.1)), idle, on its own table ``U(radius)`` m from the
+    table centre (:func:`add_idle_objects`), in the direction opposite the idle robot's (± π/4; uniform
+    where there is none), with a uniform yaw: graphs with more objects and robots than the scene has,
+    for +Blocks as the idle robot is for +Robots.  Labels stay valid (no MIS changes)."""
+    from .scene import BLOCK_MAX_SX, BLOCK_SIZE, BLOCK_SIZE_JITTER
+
+    n = batch.n_graphs
+    before = (batch.ptr[1:] - batch.ptr[:-1]).clone()
+    batch = idle_robot_augment(batch, generator, p=p, radius=radius)
+    has_robot = (batch.ptr[1:] - batch.ptr[:-1]) > before
+    # the idle robot's direction, recovered from its base features (the last rows of each grown graph)
+    from .nlp import VARIABLE_CLASSES
+
+    g0 = len(VARIABLE_CLASSES)
+    last = batch.ptr[1:] - 1
+    robot_dir = torch.atan2(batch.x[last, g0 + 1], batch.x[last, g0])
+    add = torch.rand(n, generator=generator) < p
+    rho = radius[0] + torch.rand(n, generator=generator) * (radius[1] - radius[0])
+    free = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    away = robot_dir + torch.pi + (torch.rand(n, generator=generator) * 2 - 1) * (torch.pi / 4)
+    phi = torch.where(has_robot, away, free)
+    yaw = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    jit = 1 + (torch.rand(n, 3, generator=generator) * 2 - 1) * BLOCK_SIZE_JITTER
+    size = torch.tensor(BLOCK_SIZE, dtype=torch.float32) * jit
+    size[:, 0] = size[:, 0].clamp(max=BLOCK_MAX_SX)
+    pose = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi), yaw], 1)
+    pose[~add] = float("nan")
+    return add_idle_objects(batch, pose, size)
+
+
 #: training-time augmentations by ``TrainConfig.augment`` name (besides ``"none"``)
-AUGMENTATIONS = {"half-turn": half_turn_augment, "idle-robot": idle_robot_augment, "se2": se2_augment}
+AUGMENTATIONS = {"half-turn": half_turn_augment, "idle-robot": idle_robot_augment,
+                 "idle-entities": idle_entities_augment, "se2": se2_augment}

@@ -93,7 +93,8 @@ class TrainConfig:
     :func:`fnlp_bench.torchdata.half_turn_augment`;
     the GNN's default until 2026-12-14), ``idle-robot`` (``half-turn``, then with probability 1/2 one
     more robot, idle and 3-4 m away, :func:`fnlp_bench.torchdata.idle_robot_augment`; the GNN's
-    default, :func:`default_augment`) or ``se2``
+    default, :func:`default_augment`), ``idle-entities`` (``idle-robot``, then with probability 1/2
+    one more block, idle and far away, :func:`fnlp_bench.torchdata.idle_entities_augment`) or ``se2``
     (a random rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN
     from learning geometry at scale, see ``baselines/README.md``)."""
     device: str = "cpu"

@@ -318,3 +318,95 @@ def test_an_idle_far_robot_leaves_the_labels_as_they_were():
     la, lb = (label_nlp(n, max_mis=10, budget_calls=250, seed=5, restarts=3) for n in (a, b))
     assert not la.feasible and not lb.feasible and la.mis  # MIS are sets of variable names
     assert sorted(sorted(m) for m in la.mis) == sorted(sorted(m) for m in lb.mis)
+
+
+def _far_object_scene(scene, x, y, yaw, size):
+    import dataclasses
+
+    from fnlp_bench.scene import Object, Table
+
+    far = Table("far", x, y, 0.0, (0.6, 0.6, 0.1), 0.6)
+    return dataclasses.replace(scene, tables=(*scene.tables, far),
+                               objects=(*scene.objects, Object("b9", "block", size, "far", (0.0, 0.0, yaw))))
+
+
+@pytest.mark.parametrize("seed", [2, 6])
+def test_idle_object_is_what_build_nlp_adds_for_an_object_no_action_uses(seed):
+    """add_idle_objects on the graph of a scene equals the graph build_nlp makes for the scene with one
+    more block, listed last, on its own far table, that no action touches (matched by variable name)."""
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.scene import random_scene
+    from fnlp_bench.sequences import random_sequence
+    from fnlp_bench.torchdata import add_idle_objects
+
+    rng = np.random.default_rng(seed)
+    scene = random_scene(rng, n_robots=2 + seed % 2)
+    acts = random_sequence(scene, 3, rng)
+    px, py, pyaw, size = 3.4 * np.cos(seed), 3.4 * np.sin(seed), 0.4 - seed / 3, (0.062, 0.14, 0.095)
+    a = build_nlp(scene, acts)
+    b = build_nlp(_far_object_scene(scene, px, py, pyaw, size), acts)
+    batch = collate_graphs([_graph_of(a), _graph_of(a)])
+    out = add_idle_objects(batch, torch.tensor([[float("nan")] * 3, [px, py, pyaw]], dtype=torch.float32),
+                           torch.tensor([size, size], dtype=torch.float32))
+    T = a.n_keyframes - 1
+    names = [v.name for v in a.variables] + [f"{k}[b9,{t}]" for t in range(T + 1) for k in ("A", "a")]
+    n0 = len(a.variables)
+    assert out.ptr.tolist() == [0, n0, n0 + len(names)]
+    assert torch.equal(out.x[:n0], batch.x[:n0])  # the first graph is unchanged
+    want = {v.name: torch.from_numpy(row) for v, row in zip(b.variables, b.features())}
+    assert sorted(names) == sorted(want)
+    for i, name in enumerate(names):
+        assert torch.allclose(out.x[n0 + i], want[name], atol=1e-6), name
+        assert int(out.t[n0 + i]) == b.variable(name).t
+        assert int(out.var_class[n0 + i]) == VARIABLE_CLASSES.index(b.variable(name).cls)
+    got = {k: sorted(tuple(names[j - n0] for j in row if j >= 0) for row in e.tolist() if row[0] >= n0)
+           for k, e in out.edges.items()}
+    want_edges: dict = {}
+    for c in b.constraints:
+        if len(c.variables) > 1:
+            want_edges.setdefault(c.type, []).append(tuple(c.variables))
+    assert {k: v for k, v in got.items() if v} == {k: sorted(v) for k, v in want_edges.items()}
+
+
+def test_an_idle_far_object_leaves_the_labels_as_they_were():
+    """An infeasible NLP relabelled with one more block 3.4 m away that no action uses has the same MIS."""
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.oracle import label_nlp
+    from fnlp_bench.scene import random_scene
+    from fnlp_bench.sequences import random_sequence
+
+    rng = np.random.default_rng(5)
+    scene = random_scene(rng, n_robots=2)
+    acts = random_sequence(scene, 3, rng)
+    a = build_nlp(scene, acts)
+    b = build_nlp(_far_object_scene(scene, 3.4 * np.cos(2.0), 3.4 * np.sin(2.0), 0.3, (0.06, 0.15, 0.09)), acts)
+    la, lb = (label_nlp(n, max_mis=10, budget_calls=250, seed=5, restarts=3) for n in (a, b))
+    assert not la.feasible and not lb.feasible and la.mis
+    assert sorted(sorted(m) for m in la.mis) == sorted(sorted(m) for m in lb.mis)
+
+
+def test_idle_entities_augment_adds_robots_and_blocks_far_from_each_other(cache):
+    path, recs = cache
+    from fnlp_bench.torchdata import idle_entities_augment
+
+    ds = FNLPDataset(path)
+    batch = collate_graphs([ds[i] for i in range(len(ds))] * 4)
+    a = idle_entities_augment(batch, torch.Generator().manual_seed(1))
+    assert torch.equal(a.x, idle_entities_augment(batch, torch.Generator().manual_seed(1)).x)
+    g0 = len(VARIABLE_CLASSES)
+    robot, rel_ref = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("rel_ref")
+    kinds = set()
+    for g in range(batch.n_graphs):
+        k1 = int(batch.t[batch.ptr[g]:batch.ptr[g + 1]].max()) + 1  # keyframes
+        old, lo, hi = int(batch.ptr[g + 1] - batch.ptr[g]), int(a.ptr[g]), int(a.ptr[g + 1])
+        extra = (hi - lo) - old
+        assert extra in (0, k1, 2 * k1, 3 * k1)
+        kinds.add(extra // k1)
+        new = slice(lo + old, hi)
+        xy = a.x[new, g0:g0 + 2]
+        assert torch.all(torch.hypot(xy[:, 0], xy[:, 1])[(a.var_class[new] == robot) | (a.var_class[new] == rel_ref)] >= 3.0 - 1e-5)
+        r = a.var_class[new] == robot
+        o = a.var_class[new] == rel_ref
+        if r.any() and o.any():
+            assert torch.cdist(xy[r], xy[o]).min() >= 3.0  # the idle robot cannot reach the idle block
+    assert kinds == {0, 1, 2, 3}
