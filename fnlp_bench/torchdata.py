@@ -347,6 +347,23 @@ def _edge_key(batch: GraphBatch, ctype: str, subtype: str) -> str:
         else f"{ctype}/{subtype}"
 
 
+def _keyframes_to_grow(batch: GraphBatch, params: torch.Tensor):
+    """For each graph ``g`` whose row ``params[g]`` is finite, and each of its keyframes ``t``:
+    ``(g, t, A, Q)`` with the global indices of its ``abs`` variables (``A[o,t]``) and robot variables
+    (``q[r,t]``) at ``t``, in index order."""
+    from .nlp import VARIABLE_CLASSES
+
+    robot, absolute = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("abs")
+    t_all, c_all = batch.t.tolist(), batch.var_class.tolist()
+    for g in range(batch.n_graphs):
+        if not bool(torch.isfinite(params[g]).all()):
+            continue
+        lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
+        for t in range(max(t_all[lo:hi]) + 1):
+            yield (g, t, [i for i in range(lo, hi) if t_all[i] == t and c_all[i] == absolute],
+                   [i for i in range(lo, hi) if t_all[i] == t and c_all[i] == robot])
+
+
 def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
     """A copy of ``batch`` in which graph ``g`` gets one more robot, idle (no action), at base pose
     ``base[g] = (x, y, yaw)`` (m, rad; z = 0.6, the table height), where ``base[g]`` is finite; rows of
@@ -362,30 +379,21 @@ def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
     """
     from .nlp import FEATURE_DIM, VARIABLE_CLASSES
 
-    robot, absolute = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("abs")
+    robot = VARIABLE_CLASSES.index("robot")
     g0 = len(VARIABLE_CLASSES)
     key_ro, key_rr = _edge_key(batch, "Collision", "robot-object"), _edge_key(batch, "Collision", "robot-robot")
-    t_all, c_all = batch.t.tolist(), batch.var_class.tolist()
-    nodes: list[list] = []
+    nodes: list[list] = [[] for _ in range(batch.n_graphs)]
     ro: list[tuple] = []
     rr: list[tuple] = []
-    for g in range(batch.n_graphs):
-        nodes.append([])
-        if not bool(torch.isfinite(base[g]).all()):
-            continue
-        lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
+    for g, t, A, Q in _keyframes_to_grow(batch, base):
         bx, by, byaw = (float(v) for v in base[g])
-        for t in range(max(t_all[lo:hi]) + 1):
-            row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
-            row[robot] = 1.0
-            row[g0:g0 + 6] = torch.tensor([bx, by, 0.6, math.cos(byaw), math.sin(byaw), 1.0 if t == 0 else 0.0])
-            new = ("new", len(nodes[g]))
-            nodes[g].append((row, t, robot))
-            for i in range(lo, hi):
-                if t_all[i] == t and c_all[i] == absolute:
-                    ro.append((g, key_ro, (new, i)))
-                elif t_all[i] == t and c_all[i] == robot:
-                    rr.append((g, key_rr, (i, new)))
+        row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
+        row[robot] = 1.0
+        row[g0:g0 + 6] = torch.tensor([bx, by, 0.6, math.cos(byaw), math.sin(byaw), 1.0 if t == 0 else 0.0])
+        new = ("new", len(nodes[g]))
+        nodes[g].append((row, t, robot))
+        ro += [(g, key_ro, (new, i)) for i in A]
+        rr += [(g, key_rr, (i, new)) for i in Q]
     return _with_new_nodes(batch, nodes, ro + rr)
 
 
@@ -410,41 +418,29 @@ def add_idle_objects(batch: GraphBatch, pose: torch.Tensor, size: torch.Tensor) 
     """
     from .nlp import FEATURE_DIM, VARIABLE_CLASSES
 
-    robot, absolute = VARIABLE_CLASSES.index("robot"), VARIABLE_CLASSES.index("abs")
-    rel_ref = VARIABLE_CLASSES.index("rel_ref")
+    absolute, rel_ref = VARIABLE_CLASSES.index("abs"), VARIABLE_CLASSES.index("rel_ref")
     g0 = len(VARIABLE_CLASSES)
     key_oo, key_ro = _edge_key(batch, "Collision", "object-object"), _edge_key(batch, "Collision", "robot-object")
     key_pd, key_eq = _edge_key(batch, "PoseDiff", "table"), _edge_key(batch, "Equal", "")
-    t_all, c_all = batch.t.tolist(), batch.var_class.tolist()
-    nodes: list[list] = []
+    nodes: list[list] = [[] for _ in range(batch.n_graphs)]
     edges: list[tuple] = []
-    for g in range(batch.n_graphs):
-        nodes.append([])
-        if not bool(torch.isfinite(pose[g]).all()):
-            continue
-        lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
+    for g, t, A, Q in _keyframes_to_grow(batch, pose):
         px, py, pyaw = (float(v) for v in pose[g])
         sx, sy, sz = (float(v) for v in size[g])
-        prev_a = None
-        for t in range(max(t_all[lo:hi]) + 1):
-            a_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
-            a_row[rel_ref] = 1.0
-            a_row[g0:g0 + 8] = torch.tensor([px, py, IDLE_TABLE_TOP_Z + sz / 2, math.cos(pyaw), math.sin(pyaw),
-                                             sx, sy, sz])
-            A_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
-            A_row[absolute] = 1.0
-            A_row[g0:g0 + 3] = torch.tensor([sx, sy, sz])
-            A_new, a_new = ("new", len(nodes[g])), ("new", len(nodes[g]) + 1)
-            nodes[g] += [(A_row, t, absolute), (a_row, t, rel_ref)]
-            edges.append((g, key_pd, (A_new, a_new)))
-            if prev_a is not None:
-                edges.append((g, key_eq, (prev_a, a_new)))
-            prev_a = a_new
-            for i in range(lo, hi):
-                if t_all[i] == t and c_all[i] == absolute:
-                    edges.append((g, key_oo, (i, A_new)))
-                elif t_all[i] == t and c_all[i] == robot:
-                    edges.append((g, key_ro, (i, A_new)))
+        a_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
+        a_row[rel_ref] = 1.0
+        a_row[g0:g0 + 8] = torch.tensor([px, py, IDLE_TABLE_TOP_Z + sz / 2, math.cos(pyaw), math.sin(pyaw),
+                                         sx, sy, sz])
+        A_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
+        A_row[absolute] = 1.0
+        A_row[g0:g0 + 3] = torch.tensor([sx, sy, sz])
+        A_new, a_new = ("new", len(nodes[g])), ("new", len(nodes[g]) + 1)
+        nodes[g] += [(A_row, t, absolute), (a_row, t, rel_ref)]
+        edges.append((g, key_pd, (A_new, a_new)))
+        if t > 0:
+            edges.append((g, key_eq, (("new", len(nodes[g]) - 3), a_new)))  # the previous keyframe's a
+        edges += [(g, key_oo, (i, A_new)) for i in A]
+        edges += [(g, key_ro, (i, A_new)) for i in Q]
     return _with_new_nodes(batch, nodes, edges)
 
 
