@@ -359,14 +359,20 @@ def _keyframes_to_grow(batch: GraphBatch, params: torch.Tensor):
         if not bool(torch.isfinite(params[g]).all()):
             continue
         lo, hi = int(batch.ptr[g]), int(batch.ptr[g + 1])
-        for t in range(max(t_all[lo:hi]) + 1):
-            yield (g, t, [i for i in range(lo, hi) if t_all[i] == t and c_all[i] == absolute],
-                   [i for i in range(lo, hi) if t_all[i] == t and c_all[i] == robot])
+        A: list[list[int]] = [[] for _ in range(max(t_all[lo:hi]) + 1)]
+        Q: list[list[int]] = [[] for _ in A]
+        for i in range(lo, hi):
+            if c_all[i] == absolute:
+                A[t_all[i]].append(i)
+            elif c_all[i] == robot:
+                Q[t_all[i]].append(i)
+        for t in range(len(A)):
+            yield g, t, A[t], Q[t]
 
 
 def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
     """A copy of ``batch`` in which graph ``g`` gets one more robot, idle (no action), at base pose
-    ``base[g] = (x, y, yaw)`` (m, rad; z = 0.6, the table height), where ``base[g]`` is finite; rows of
+    ``base[g] = (x, y, yaw)`` (m, rad; z = ``scene.MAIN_TABLE_TOP_Z``, the table height), where ``base[g]`` is finite; rows of
     NaN add nothing.
 
     Exactly what :func:`fnlp_bench.nlp.build_nlp` adds for such a robot (tested against it): a
@@ -378,6 +384,7 @@ def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
     home, so its constraints are never needed for infeasibility), so the labels stay valid.
     """
     from .nlp import FEATURE_DIM, VARIABLE_CLASSES
+    from .scene import MAIN_TABLE_TOP_Z
 
     robot = VARIABLE_CLASSES.index("robot")
     g0 = len(VARIABLE_CLASSES)
@@ -389,7 +396,7 @@ def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
         bx, by, byaw = (float(v) for v in base[g])
         row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
         row[robot] = 1.0
-        row[g0:g0 + 6] = torch.tensor([bx, by, 0.6, math.cos(byaw), math.sin(byaw), 1.0 if t == 0 else 0.0])
+        row[g0:g0 + 6] = torch.tensor([bx, by, MAIN_TABLE_TOP_Z, math.cos(byaw), math.sin(byaw), 1.0 if t == 0 else 0.0])
         new = ("new", len(nodes[g]))
         nodes[g].append((row, t, robot))
         ro += [(g, key_ro, (new, i)) for i in A]
@@ -397,15 +404,9 @@ def add_idle_robots(batch: GraphBatch, base: torch.Tensor) -> GraphBatch:
     return _with_new_nodes(batch, nodes, ro + rr)
 
 
-#: table height of an idle object's own table (m), as the scenes' tables (``scene.MAIN_TABLE_TOP_Z``)
-IDLE_TABLE_TOP_Z = 0.6
-#: an idle object's own table: full extents (m)
-IDLE_TABLE_SIZE = (0.6, 0.6, 0.1)
-
-
 def add_idle_objects(batch: GraphBatch, pose: torch.Tensor, size: torch.Tensor) -> GraphBatch:
     """A copy of ``batch`` in which graph ``g`` gets one more box object, idle (no action uses it),
-    resting on its own table (top at 0.6 m, 0.6 x 0.6 m, centred under it, yaw 0) at world pose
+    resting on its own table (top at ``scene.MAIN_TABLE_TOP_Z`` = 0.6 m, yaw 0) at world pose
     ``pose[g] = (x, y, yaw)`` with full extents ``size[g]``, where ``pose[g]`` is finite.
 
     Exactly what :func:`fnlp_bench.nlp.build_nlp` adds for such an object listed last in the scene
@@ -417,6 +418,7 @@ def add_idle_objects(batch: GraphBatch, pose: torch.Tensor, size: torch.Tensor) 
     reach, it changes no MIS (it can stay where it is), so the labels stay valid.
     """
     from .nlp import FEATURE_DIM, VARIABLE_CLASSES
+    from .scene import MAIN_TABLE_TOP_Z
 
     absolute, rel_ref = VARIABLE_CLASSES.index("abs"), VARIABLE_CLASSES.index("rel_ref")
     g0 = len(VARIABLE_CLASSES)
@@ -429,7 +431,7 @@ def add_idle_objects(batch: GraphBatch, pose: torch.Tensor, size: torch.Tensor) 
         sx, sy, sz = (float(v) for v in size[g])
         a_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
         a_row[rel_ref] = 1.0
-        a_row[g0:g0 + 8] = torch.tensor([px, py, IDLE_TABLE_TOP_Z + sz / 2, math.cos(pyaw), math.sin(pyaw),
+        a_row[g0:g0 + 8] = torch.tensor([px, py, MAIN_TABLE_TOP_Z + sz / 2, math.cos(pyaw), math.sin(pyaw),
                                          sx, sy, sz])
         A_row = torch.zeros(FEATURE_DIM, dtype=batch.x.dtype)
         A_row[absolute] = 1.0
@@ -444,6 +446,18 @@ def add_idle_objects(batch: GraphBatch, pose: torch.Tensor, size: torch.Tensor) 
     return _with_new_nodes(batch, nodes, edges)
 
 
+def _idle_robot_bases(n: int, generator: torch.Generator, p: float, radius: tuple[float, float]) -> torch.Tensor:
+    """``(n, 3)`` idle-robot base poses ``(x, y, yaw)``, NaN rows where no robot is added (probability
+    ``1 - p``): distance ``U(radius)`` m from the table centre in a uniform direction, uniform yaw."""
+    add = torch.rand(n, generator=generator) < p
+    rho = radius[0] + torch.rand(n, generator=generator) * (radius[1] - radius[0])
+    phi = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    yaw = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
+    base = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi), yaw], 1)
+    base[~add] = float("nan")
+    return base
+
+
 def idle_robot_augment(batch: GraphBatch, generator: torch.Generator, p: float = 0.5,
                        radius: tuple[float, float] = (3.0, 4.0)) -> GraphBatch:
     """:func:`half_turn_augment`, then, with probability ``p`` per scene, one more robot, idle, at a
@@ -453,14 +467,7 @@ def idle_robot_augment(batch: GraphBatch, generator: torch.Generator, p: float =
     the labels stay valid; the GNN sees graphs with three robots and learns that the extra
     ``Collision`` messages of a robot that is far away do not matter."""
     batch = half_turn_augment(batch, generator)
-    n = batch.n_graphs
-    add = torch.rand(n, generator=generator) < p
-    rho = radius[0] + torch.rand(n, generator=generator) * (radius[1] - radius[0])
-    phi = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
-    yaw = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
-    base = torch.stack([rho * torch.cos(phi), rho * torch.sin(phi), yaw], 1)
-    base[~add] = float("nan")
-    return add_idle_robots(batch, base)
+    return add_idle_robots(batch, _idle_robot_bases(batch.n_graphs, generator, p, radius))
 
 
 def idle_entities_augment(batch: GraphBatch, generator: torch.Generator, p: float = 0.5,
@@ -472,21 +479,15 @@ def idle_entities_augment(batch: GraphBatch, generator: torch.Generator, p: floa
     for +Blocks as the idle robot is for +Robots.  Labels stay valid (no MIS changes)."""
     from .scene import BLOCK_MAX_SX, BLOCK_SIZE, BLOCK_SIZE_JITTER
 
+    batch = half_turn_augment(batch, generator)
     n = batch.n_graphs
-    before = (batch.ptr[1:] - batch.ptr[:-1]).clone()
-    batch = idle_robot_augment(batch, generator, p=p, radius=radius)
-    has_robot = (batch.ptr[1:] - batch.ptr[:-1]) > before
-    # the idle robot's direction, recovered from its base features (the last rows of each grown graph)
-    from .nlp import VARIABLE_CLASSES
-
-    g0 = len(VARIABLE_CLASSES)
-    last = batch.ptr[1:] - 1
-    robot_dir = torch.atan2(batch.x[last, g0 + 1], batch.x[last, g0])
+    base = _idle_robot_bases(n, generator, p, radius)
+    batch = add_idle_robots(batch, base)
     add = torch.rand(n, generator=generator) < p
     rho = radius[0] + torch.rand(n, generator=generator) * (radius[1] - radius[0])
     free = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
-    away = robot_dir + torch.pi + (torch.rand(n, generator=generator) * 2 - 1) * (torch.pi / 4)
-    phi = torch.where(has_robot, away, free)
+    away = torch.atan2(base[:, 1], base[:, 0]) + torch.pi + (torch.rand(n, generator=generator) * 2 - 1) * (torch.pi / 4)
+    phi = torch.where(torch.isfinite(base[:, 0]), away, free)
     yaw = (torch.rand(n, generator=generator) * 2 - 1) * torch.pi
     jit = 1 + (torch.rand(n, 3, generator=generator) * 2 - 1) * BLOCK_SIZE_JITTER
     size = torch.tensor(BLOCK_SIZE, dtype=torch.float32) * jit
