@@ -371,7 +371,9 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
           augment: str = typer.Option(None, help="none | half-turn (each training scene turned by pi about "
                                                  "world z with probability 1/2, plus a small jitter) | idle-robot (half-turn, "
                                                  "then one more idle robot 3-4 m away in half the scenes) | idle-entities (idle-robot, "
-                                                 "then one more idle far block in half the scenes) | se2 (random planar rigid "
+                                                 "then one more idle far block in half the scenes) | sub-nlp (half the exactly labelled NLPs "
+                                                 "cut to a shorter sequence or a scene without one unused entity, "
+                                                 "labels from their MIS, then idle-robot) | se2 (random planar rigid "
                                                  "motions); GNN only.  Default: idle-robot for gnn, none "
                                                  "otherwise."),
           messages: str = typer.Option("type", help="GNN: one Message network per constraint type, or per "

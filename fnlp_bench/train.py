@@ -94,7 +94,10 @@ class TrainConfig:
     the GNN's default until 2026-12-14), ``idle-robot`` (``half-turn``, then with probability 1/2 one
     more robot, idle and 3-4 m away, :func:`fnlp_bench.torchdata.idle_robot_augment`; the GNN's
     default, :func:`default_augment`), ``idle-entities`` (``idle-robot``, then with probability 1/2
-    one more block, idle and far away, :func:`fnlp_bench.torchdata.idle_entities_augment`) or ``se2``
+    one more block, idle and far away, :func:`fnlp_bench.torchdata.idle_entities_augment`), ``sub-nlp``
+    (with probability 1/2 per exactly labelled NLP, the NLP of a shorter sequence or of the scene
+    without one unused entity, labels recomputed from its MIS, then ``idle-robot``;
+    :func:`fnlp_bench.torchdata.sub_nlp_augment`) or ``se2``
     (a random rigid motion of the plane, :func:`fnlp_bench.torchdata.se2_augment`; it keeps the GNN
     from learning geometry at scale, see ``baselines/README.md``)."""
     device: str = "cpu"
@@ -151,6 +154,7 @@ class _GraphSource:
         with h5py.File(path, "r") as f:
             self.indices = f["nlp_index"][()].astype(np.int64).tolist()
         self._collate = partial(collate_graphs, arity=dict(arity))
+        self.sub = None
 
     def __len__(self) -> int:
         return len(self.graphs)
@@ -158,8 +162,19 @@ class _GraphSource:
     def labels(self, i: int) -> torch.Tensor:
         return self.graphs[i].y
 
+    def attach_sub_nlp_info(self, data_dir: Path | str, split: str) -> None:
+        """Read each graph's :class:`~fnlp_bench.torchdata.SubNLPInfo` (for the ``sub-nlp``
+        augmentation); :meth:`batch` then attaches it to the batches."""
+        from .torchdata import load_sub_nlp_info
+
+        if self.sub is None:
+            self.sub = load_sub_nlp_info(data_dir, split, self.nlp_ids, [g.y for g in self.graphs])
+
     def batch(self, idx):
-        return self._collate([self.graphs[int(i)] for i in idx])
+        b = self._collate([self.graphs[int(i)] for i in idx])
+        if self.sub is not None:
+            b.sub = [self.sub[int(i)] for i in idx]
+        return b
 
 
 class _MLPSource:
@@ -314,7 +329,7 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
     n1, n0 = int((ys >= 0.5).sum()), int((ys < 0.5).sum())
     w0 = float(config.infeasible_weight) if config.infeasible_weight is not None else (n1 / n0 if n0 else 1.0)
 
-    from .torchdata import AUGMENTATIONS
+    from .torchdata import AUGMENTATIONS, NEEDS_SUB_NLP_INFO
 
     if config.augment != "none" and config.augment not in AUGMENTATIONS:
         raise UserError(f"unknown augmentation {config.augment!r}; use {', '.join(['none', *AUGMENTATIONS])}")
@@ -323,6 +338,8 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
                         "use augment=none")
     aug_gen = torch.Generator().manual_seed(config.seed)
     augment = AUGMENTATIONS.get(config.augment)
+    if config.augment in NEEDS_SUB_NLP_INFO:
+        source.attach_sub_nlp_info(data_dir, "train")
 
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)

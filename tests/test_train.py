@@ -276,7 +276,7 @@ def test_se2_augmentation_is_seeded_changes_training_and_is_gnn_only(data, tmp_p
         train(_fast("gnn", augment="mirror"), d, tmp_path / "x", progress=False)
 
 
-@pytest.mark.parametrize("augment", ["half-turn", "idle-robot"])
+@pytest.mark.parametrize("augment", ["half-turn", "idle-robot", "sub-nlp"])
 def test_augmentations_are_seeded_and_gnn_only(data, tmp_path, augment):
     from fnlp_bench.train import default_augment
 
@@ -288,6 +288,15 @@ def test_augmentations_are_seeded_and_gnn_only(data, tmp_path, augment):
     assert _strip(a["history"]) == _strip(b["history"])
     assert [h["train_loss"] for h in a["history"]] != [h["train_loss"] for h in plain["history"]]
     assert json.loads((tmp_path / "a" / "config.json").read_text())["augment"] == augment
+    if augment == "sub-nlp":  # training attached the sub-NLP information: the batches can be cut
+        from fnlp_bench.torchdata import restrict_sub_nlps
+        from fnlp_bench.train import load_source
+
+        src = load_source(_fast("gnn", augment=augment), d, "train")
+        assert src.sub is not None and any(i.exact for i in src.sub)
+        full = src.batch(list(range(len(src))))
+        cut = restrict_sub_nlps(full, torch.Generator().manual_seed(0), p=1.0)
+        assert cut.x.shape[0] < full.x.shape[0] and cut.n_graphs == full.n_graphs
     with pytest.raises(UserError, match="gnn only"):
         train(_fast("mlp-seq", augment=augment), d, tmp_path / "m", progress=False)
 
