@@ -10,28 +10,21 @@ import numpy as np
 import pytest
 import torch
 
-from fnlp_bench.nlp import VARIABLE_CLASSES, build_nlp
+from fnlp_bench.nlp import build_nlp
 from fnlp_bench.scene import random_scene
 from fnlp_bench.sequences import random_sequence
-from fnlp_bench.torchdata import (Graph, SubNLPInfo, _restricted, collate_graphs, load_sub_nlp_info,
-                                  restrict_sub_nlps, sub_nlp_info)
+from fnlp_bench.torchdata import (SubNLPInfo, _restricted, collate_graphs, load_sub_nlp_info, restrict_sub_nlps,
+                                  sub_nlp_info)
+
+from test_torchdata import _graph_of
 
 
 def _graph(nlp, mis_idx=()):
     """The Graph of a FactoredNLP (no cache file), labelled from ``mis_idx`` (variable indices)."""
-    idx = {v.name: i for i, v in enumerate(nlp.variables)}
-    edges: dict = {}
-    for c in nlp.constraints:
-        if len(c.variables) > 1:
-            edges.setdefault(c.type, []).append([idx[n] for n in c.variables])
-    w = {k: max(len(r) for r in v) for k, v in edges.items()}
     y = torch.ones(len(nlp.variables))
     for m in mis_idx:
         y[list(m)] = 0.0
-    return Graph(x=torch.from_numpy(nlp.features()), y=y, t=torch.tensor([v.t for v in nlp.variables]),
-                 var_class=torch.tensor([VARIABLE_CLASSES.index(v.cls) for v in nlp.variables]),
-                 edges={k: torch.tensor([r + [-1] * (w[k] - len(r)) for r in v]) for k, v in edges.items()},
-                 feasible=not mis_idx, nlp_id="g", index=0)
+    return _graph_of(nlp, y)
 
 
 def _rows(batch, g):
