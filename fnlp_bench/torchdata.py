@@ -523,6 +523,10 @@ def load_sub_nlp_info(data_dir: Path | str, split: str, nlp_ids: list[str],
     given, an NLP whose labels are not those of its MIS list is marked not ``exact``."""
     from . import storage
 
+    if split not in storage.splits(data_dir):
+        raise UserError(f"{data_dir} has no Parquet shards of split {split!r}, where the sub-nlp augmentation reads "
+                        f"each NLP's MIS and entities; train on the folder fnlp-bench generate wrote, or use "
+                        f"another augmentation")
     tabs = storage.read_split(data_dir, split)
     nl, vt, mt = tabs["nlps"], tabs["variables"], tabs["mis"]
     n_vars = dict(zip(nl["nlp_id"].to_pylist(), nl["n_variables"].to_pylist()))

@@ -168,3 +168,10 @@ def test_load_sub_nlp_info_from_a_generated_dataset(tmp_path):
         names = sorted(set(rec["variables"]["entity"]))
         named = {tok for a in rec["actions"] for tok in a.split()[1:]}
         assert not {names[e] for e in info.droppable} & named
+
+
+def test_a_folder_without_parquet_shards_is_a_clear_error(tmp_path):
+    from fnlp_bench.errors import UserError
+
+    with pytest.raises(UserError, match="no Parquet shards of split 'train'"):
+        load_sub_nlp_info(tmp_path, "train", ["train-000000"])
