@@ -59,7 +59,8 @@ class GraphBatch:
     nlp_ids: list[str] = field(default_factory=list)
     sub: list | None = None
     """Per graph, its :class:`SubNLPInfo` (or ``None``) where the source attached it (training with
-    the ``sub-nlp`` augmentation); the batch transforms drop it."""
+    the ``sub-nlp`` augmentation); :func:`restrict_sub_nlps` consumes it, and batches that gain
+    variables (:func:`add_idle_robots`) or move to a device do not carry it."""
 
     def to(self, device, non_blocking: bool = False) -> "GraphBatch":
         mv = lambda a: a.to(device, non_blocking=non_blocking)  # noqa: E731
