@@ -598,6 +598,13 @@ def _parse_object(d: Any, where: str) -> Object:
 # ----------------------------------------------------------------------------------------
 # Random scenes
 # ----------------------------------------------------------------------------------------
+def _jittered_robot(rng: np.random.Generator, i: int, x: float, y: float, yaw: float, z: float) -> Robot:
+    """Robot ``r<i>`` at ``x`` and at ``y``, ``yaw`` jittered (in that order) by :data:`ROBOT_XY_JITTER`
+    and :data:`ROBOT_YAW_JITTER`."""
+    return Robot(name=f"r{i}", x=x, y=float(y + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)), z=z,
+                 yaw=float(yaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)))
+
+
 def _random_robot_layout(rng: np.random.Generator, n: int, z: float) -> list[Robot]:
     """``robot_layout="random"``: whole layouts are drawn (4 draws per robot: side, x, y jitter,
     yaw jitter) until every pair keeps :data:`ROBOT_MIN_SEPARATION` and, on opposite sides,
@@ -607,13 +614,7 @@ def _random_robot_layout(rng: np.random.Generator, n: int, z: float) -> list[Rob
         for i in range(n):
             side = int(rng.integers(len(ROBOT_SIDES)))
             sy, syaw = ROBOT_SIDES[side]
-            robots.append(Robot(
-                name=f"r{i}",
-                x=float(rng.uniform(*ROBOT_RANDOM_X)),
-                y=float(sy + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
-                z=z,
-                yaw=float(syaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)),
-            ))
+            robots.append(_jittered_robot(rng, i, float(rng.uniform(*ROBOT_RANDOM_X)), sy, syaw, z))
             sides.append(side)
         if all(math.hypot(a.x - b.x, a.y - b.y) >= ROBOT_MIN_SEPARATION
                and (sa == sb or abs(a.x - b.x) >= ROBOT_FACING_MIN_DX)
@@ -705,19 +706,9 @@ def random_scene(
 
     if robot_layout not in ROBOT_LAYOUTS:
         raise UserError(f"random_scene: unknown robot_layout {robot_layout!r}; use one of {', '.join(ROBOT_LAYOUTS)}")
-    robots: list[Robot] = []
     if robot_layout == "slots":
-        for i in range(n_robots):
-            sx, sy, syaw = ROBOT_SLOTS[i]
-            robots.append(
-                Robot(
-                    name=f"r{i}",
-                    x=float(sx + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
-                    y=float(sy + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)),
-                    z=main.top_z,
-                    yaw=float(syaw + rng.uniform(-ROBOT_YAW_JITTER, ROBOT_YAW_JITTER)),
-                )
-            )
+        robots = [_jittered_robot(rng, i, float(sx + rng.uniform(-ROBOT_XY_JITTER, ROBOT_XY_JITTER)), sy, syaw,
+                                  main.top_z) for i, (sx, sy, syaw) in enumerate(ROBOT_SLOTS[:n_robots])]
     else:
         robots = _random_robot_layout(rng, n_robots, main.top_z)
 

@@ -524,11 +524,14 @@ def load_sub_nlp_info(data_dir: Path | str, split: str, nlp_ids: list[str],
     given, an NLP whose labels are not those of its MIS list is marked not ``exact``."""
     from . import storage
 
-    if split not in storage.splits(data_dir):
+    try:
+        tabs = storage.read_split(data_dir, split)
+    except UserError:
+        if split in storage.splits(data_dir):
+            raise  # the shards are there but unreadable: read_split's message names the file
         raise UserError(f"{data_dir} has no Parquet shards of split {split!r}, where the sub-nlp augmentation reads "
                         f"each NLP's MIS and entities; train on the folder fnlp-bench generate wrote, or use "
-                        f"another augmentation")
-    tabs = storage.read_split(data_dir, split)
+                        f"another augmentation") from None
     nl, vt, mt = tabs["nlps"], tabs["variables"], tabs["mis"]
     n_vars = dict(zip(nl["nlp_id"].to_pylist(), nl["n_variables"].to_pylist()))
     ents = vt["entity"].to_pylist()
