@@ -47,10 +47,10 @@ import torch
 from torch import nn
 
 from .errors import UserError
-from .nlp import FEATURE_DIM
+from .nlp import FEATURE_DIM, FEATURE_SE2_COLUMNS, VARIABLE_CLASSES
 
 __all__ = [
-    "EDGE_ARITY", "SUBTYPE_EDGE_ARITY", "CONSTRAINT_SUBTYPES", "edge_key", "MODEL_NAMES", "GNN", "MLP", "MLPSeq", "build_model", "count_parameters",
+    "EDGE_ARITY", "SUBTYPE_EDGE_ARITY", "GEOMETRY_MODES", "PAIR_DIM", "planar_poses", "pair_geometry", "CONSTRAINT_SUBTYPES", "edge_key", "MODEL_NAMES", "GNN", "MLP", "MLPSeq", "build_model", "count_parameters",
     "mlp_inputs", "MLPData", "MLPBatch", "entity_descriptor",
     "ENTITY_DIM", "ACTION_DIM", "SCENE_DIM", "Z_TILDE_DIM", "MAX_OBJECTS", "MAX_ROBOTS", "MAX_TABLES",
     "MAX_ACTIONS", "VERBS",
@@ -100,6 +100,93 @@ def count_parameters(model: nn.Module) -> int:
     return int(sum(p.numel() for p in model.parameters()))
 
 
+#: how the GNN sees geometry (``TrainConfig.geometry``): ``absolute`` (the paper: ``z^0`` only),
+#: ``relative`` (``z^0`` plus, in every Message input, the :func:`pair_geometry` of the row's posed
+#: arguments) or ``invariant`` (as ``relative``, with the planar position and yaw columns of ``z^0``
+#: zeroed before the encoder, so the model is exactly invariant under rigid motions of the plane)
+GEOMETRY_MODES = ("absolute", "relative", "invariant")
+#: features per ordered pair of a constraint's arguments (:func:`pair_geometry`)
+PAIR_DIM = 7
+
+
+def planar_poses(x: torch.Tensor, edges: Mapping[str, torch.Tensor] | None = None) -> torch.Tensor:
+    """``(n, 6)`` pose rows ``[x, y, z, cos yaw, sin yaw, has_pose]`` of the variables, from ``z^0``.
+
+    The posed classes are those of :data:`fnlp_bench.nlp.FEATURE_SE2_COLUMNS`: a ``robot`` variable
+    carries its base pose, a ``rel_ref`` variable its object's start pose (centre, world frame), a
+    ``rel_table`` variable its support table's top-face pose.  With ``edges``, an ``abs`` variable
+    ``A[o,t]`` gets the object's start pose where the graph fixes its world pose there: its
+    ``PoseDiff`` partner ``a[o,t]`` is ``rel_ref`` (``Ref`` fixes it to the start, on a fixed table),
+    or ``a[o,t]`` is the new relative pose of a ``Kin`` row whose old one is ``rel_ref`` (the pick of
+    an object from where it stands: at keyframe ``t`` it has not moved yet).  All other rows are
+    zero.
+    """
+    out = x.new_zeros(x.shape[0], 6)
+    for cls, (pc, ac) in FEATURE_SE2_COLUMNS.items():
+        flag = x[:, VARIABLE_CLASSES.index(cls)] > 0.5
+        if not bool(flag.any()):
+            continue
+        rows = torch.stack([x[:, pc], x[:, pc + 1], x[:, pc + 2], x[:, ac], x[:, ac + 1],
+                            torch.ones_like(x[:, 0])], 1)
+        out = torch.where(flag[:, None], rows, out)
+    if edges:
+        # a[o,t] -> world pose of o at keyframe t where the graph fixes it: a rel_ref variable is at
+        # its start; so is the a_t of a Kin row (a_prev, a_t, frames...) whose a_prev is rel_ref (a
+        # pick at keyframe t: frame_old(t) a_prev = frame_new(t) a_t, and frame_old is the table)
+        is_abs = x[:, VARIABLE_CLASSES.index("abs")] > 0.5
+        is_ref = x[:, VARIABLE_CLASSES.index("rel_ref")] > 0.5
+        known = torch.where(is_ref[:, None], out, torch.zeros_like(out))
+        for t, idx in edges.items():
+            if t.split("/")[0] == "Kin" and idx.numel() and idx.shape[1] >= 2:
+                prev, new = idx[:, 0], idx[:, 1]
+                ok = (prev >= 0) & (new >= 0)
+                prev, new = prev[ok], new[ok]
+                pin = is_ref[prev]
+                known[new[pin]] = out[prev[pin]]
+        for t, idx in edges.items():
+            if t.split("/")[0] == "PoseDiff" and idx.numel() and idx.shape[1] >= 2:
+                A, a = idx[:, 0], idx[:, 1]
+                ok = (A >= 0) & (a >= 0)
+                A, a = A[ok], a[ok]
+                pin = is_abs[A] & (known[a, 5] > 0.5)
+                out[A[pin]] = known[a[pin]]
+    return out
+
+
+def _planar_columns() -> list[int]:
+    """Columns of ``z^0`` that hold a planar position or yaw (zeroed by ``geometry="invariant"``)."""
+    cols = set()
+    for pc, ac in FEATURE_SE2_COLUMNS.values():
+        cols |= {pc, pc + 1, ac, ac + 1}
+    return sorted(cols)
+
+
+def pair_geometry(poses: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """Relative planar geometry of the arguments of each constraint row: ``(m, k (k-1) PAIR_DIM)``.
+
+    ``poses``: :func:`planar_poses` of the batch; ``idx``: ``(m, k)`` argument indices, ``-1`` =
+    padding.  For each ordered pair ``(i, j)``, ``i != j`` (row-major over ``i``, then ``j``), with
+    both arguments posed: ``[1, dx_i, dy_i, d, dz, cos(yaw_j - yaw_i), sin(yaw_j - yaw_i)]`` where
+    ``(dx_i, dy_i)`` is ``p_j - p_i`` in the frame of ``i`` (rotated by ``-yaw_i``), ``d`` its length
+    and ``dz = z_j - z_i`` (m); zeros where either is unposed or padding.  Invariant under any rigid
+    motion of the scene in the plane.
+    """
+    m, k = idx.shape
+    if k < 2 or m == 0:
+        return poses.new_zeros(m, 0)
+    ppad = torch.cat([poses, poses.new_zeros(1, 6)], 0)
+    P = ppad[torch.where(idx >= 0, idx, torch.full_like(idx, poses.shape[0]))]  # (m, k, 6)
+    ii, jj = zip(*[(i, j) for i in range(k) for j in range(k) if i != j])
+    a, b = P[:, list(ii)], P[:, list(jj)]  # (m, k(k-1), 6)
+    ca, sa, cb, sb = a[..., 3], a[..., 4], b[..., 3], b[..., 4]
+    dx, dy = b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]
+    rx, ry = ca * dx + sa * dy, -sa * dx + ca * dy
+    valid = a[..., 5] * b[..., 5]
+    feats = torch.stack([valid, rx, ry, torch.sqrt(rx * rx + ry * ry + 1e-12), b[..., 2] - a[..., 2],
+                         ca * cb + sa * sb, ca * sb - sa * cb], -1) * valid[..., None]
+    return feats.reshape(m, -1)
+
+
 # ----------------------------------------------------------------------------------------------
 # GNN
 # ----------------------------------------------------------------------------------------------
@@ -110,20 +197,57 @@ class GNN(nn.Module):
     long}`` of variable indices in argument order, ``-1`` = padding (as in
     :class:`fnlp_bench.torchdata.GraphBatch`).  Types missing from ``edges`` have no constraints;
     types unknown to the model, or rows wider than its arity, raise ``ValueError``.
+
+    ``geometry="relative"`` (a departure from the paper, ``baselines/README.md``) appends to every
+    Message input the :func:`pair_geometry` of the row's arguments, computed once from ``z^0`` and
+    the graph (:func:`planar_poses`): the distance from a robot's base to a block's start, in the
+    robot's frame, is then an input of the ``Kin`` message rather than something the network must
+    compute from two absolute poses.  ``geometry="invariant"`` also zeroes the planar position and
+    yaw columns of ``z^0`` before the encoder: the logits are then unchanged by any rigid motion
+    of the scene in the plane.
     """
 
     def __init__(self, feature_dim: int = FEATURE_DIM, hidden: int = 64, rounds: int = 4, layers: int = 2,
-                 edge_arity: Mapping[str, int] | None = None, residual: bool = True, dropout: float = 0.0) -> None:
+                 edge_arity: Mapping[str, int] | None = None, residual: bool = True, dropout: float = 0.0,
+                 geometry: str = "absolute") -> None:
         super().__init__()
+        if geometry not in GEOMETRY_MODES:
+            raise UserError(f"unknown geometry {geometry!r}; use {' or '.join(GEOMETRY_MODES)}")
+        if geometry != "absolute" and feature_dim != FEATURE_DIM:
+            raise ValueError(f"geometry={geometry!r} reads the z^0 layout of fnlp_bench.nlp ({FEATURE_DIM} columns), "
+                             f"not {feature_dim}")
         self.feature_dim, self.hidden, self.rounds, self.residual = feature_dim, hidden, rounds, residual
+        self.geometry = geometry
         self.edge_arity = dict(EDGE_ARITY if edge_arity is None else edge_arity)
         self.encoder = _mlp(feature_dim, hidden, hidden, layers, dropout)
-        self.message = nn.ModuleDict({t: _mlp(k * hidden, hidden, k * hidden, layers, dropout)
+        extra = (lambda k: 0) if geometry == "absolute" else (lambda k: k * (k - 1) * PAIR_DIM)
+        mask = torch.ones(feature_dim)
+        if geometry == "invariant":
+            mask[_planar_columns()] = 0.0
+        self.register_buffer("input_mask", mask, persistent=False)
+        self.message = nn.ModuleDict({t: _mlp(k * hidden + extra(k), hidden, k * hidden, layers, dropout)
                                       for t, k in self.edge_arity.items()})
         self.update = _mlp(2 * hidden, hidden, hidden, layers, dropout)
         self.classifier = _mlp(hidden, hidden, 1, layers, dropout)
 
-    def aggregate(self, h: torch.Tensor, edges: Mapping[str, torch.Tensor]) -> torch.Tensor:
+    def edge_inputs(self, x: torch.Tensor, edges: Mapping[str, torch.Tensor]) -> dict[str, torch.Tensor] | None:
+        """Per type, the :func:`pair_geometry` of its rows padded to the model's arity (``None`` for
+        ``geometry="absolute"``)."""
+        if self.geometry == "absolute":
+            return None
+        poses = planar_poses(x, edges)
+        out = {}
+        for t, idx in edges.items():
+            k = self.edge_arity.get(t)
+            if k is None or idx.numel() == 0 or idx.shape[1] > k:
+                continue  # aggregate() reports unknown types and too-wide rows
+            if idx.shape[1] < k:
+                idx = torch.cat([idx, idx.new_full((idx.shape[0], k - idx.shape[1]), -1)], 1)
+            out[t] = pair_geometry(poses, idx)
+        return out
+
+    def aggregate(self, h: torch.Tensor, edges: Mapping[str, torch.Tensor],
+                  edge_inputs: Mapping[str, torch.Tensor] | None = None) -> torch.Tensor:
         """Element-wise max of the incoming messages of each variable (zeros where none arrive)."""
         n, d = h.shape
         hpad = torch.cat([h, h.new_zeros(1, d)], 0)  # row n = zeros, read by -1 slots
@@ -141,6 +265,8 @@ class GNN(nn.Module):
                 idx = torch.cat([idx, idx.new_full((idx.shape[0], k - idx.shape[1]), -1)], 1)
             safe = torch.where(idx >= 0, idx, torch.full_like(idx, n))
             inp = hpad[safe].reshape(idx.shape[0], k * d)  # ordered concatenation
+            if edge_inputs is not None:
+                inp = torch.cat([inp, edge_inputs[t]], 1)
             out = self.message[t](inp).reshape(-1, d)  # one message per (constraint, slot)
             flat = idx.reshape(-1)
             keep = flat >= 0
@@ -154,9 +280,10 @@ class GNN(nn.Module):
         return agg
 
     def forward(self, x: torch.Tensor, edges: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        h = self.encoder(x)
+        geo = self.edge_inputs(x, edges)
+        h = self.encoder(x if self.geometry != "invariant" else x * self.input_mask)
         for _ in range(self.rounds):
-            new = self.update(torch.cat([h, self.aggregate(h, edges)], 1))
+            new = self.update(torch.cat([h, self.aggregate(h, edges, geo)], 1))
             h = h + new if self.residual else new
         return self.classifier(h).squeeze(-1)
 
@@ -362,8 +489,8 @@ class MLPData:
 def build_model(name: str, config: Any = None) -> nn.Module:
     """``gnn`` / ``mlp`` / ``mlp-seq`` from a :class:`fnlp_bench.train.TrainConfig` or a mapping of its fields.
 
-    Reads ``hidden``, ``rounds``, ``layers``, ``dropout``, ``residual``, ``max_actions`` and
-    ``edge_arity`` when present (defaults otherwise).  Unknown names raise ``UserError``.
+    Reads ``hidden``, ``rounds``, ``layers``, ``dropout``, ``residual``, ``max_actions``,
+    ``edge_arity`` and ``geometry`` when present (defaults otherwise).  Unknown names raise ``UserError``.
     """
     key = name.lower().replace("_", "-")
     if key not in MODEL_NAMES:
@@ -379,7 +506,8 @@ def build_model(name: str, config: Any = None) -> nn.Module:
     get = lambda k, d: d if cfg.get(k) is None else cfg[k]  # noqa: E731
     if key == "gnn":
         return GNN(hidden=get("hidden", 64), rounds=get("rounds", 4), layers=get("layers", 2),
-                   edge_arity=get("edge_arity", None), residual=get("residual", True), dropout=get("dropout", 0.0))
+                   edge_arity=get("edge_arity", None), residual=get("residual", True), dropout=get("dropout", 0.0),
+                   geometry=get("geometry", "absolute"))
     cls = MLP if key == "mlp" else MLPSeq
     return cls(hidden=get("hidden", 128), layers=get("layers", 3), max_actions=get("max_actions", MAX_ACTIONS),
                dropout=get("dropout", 0.0))

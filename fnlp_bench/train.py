@@ -36,7 +36,7 @@ import torch
 import torch.nn.functional as F
 
 from .errors import UserError
-from .models import EDGE_ARITY, MAX_ACTIONS, SUBTYPE_EDGE_ARITY, edge_key, MLPBatch, MLPData, build_model, count_parameters
+from .models import EDGE_ARITY, GEOMETRY_MODES, MAX_ACTIONS, SUBTYPE_EDGE_ARITY, edge_key, MLPBatch, MLPData, build_model, count_parameters
 
 __all__ = ["TrainConfig", "train", "tune", "load_model", "load_source", "forward", "split_train_val",
            "weighted_bce", "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME"]
@@ -85,6 +85,11 @@ class TrainConfig:
     messages: str = "type"
     """GNN: one ``Message`` network per constraint ``type`` (``Collision``, ...) or per ``subtype``
     (``Collision/robot-object``, ``Kin/pick``, ...: one per mathematical function, paper §III-C)."""
+    geometry: str = "absolute"
+    """GNN: ``absolute`` (the paper: geometry only in ``z^0``), ``relative`` (each Message also reads
+    the planar pose of every posed argument in the frame of every other one,
+    :func:`fnlp_bench.models.pair_geometry`) or ``invariant`` (``relative`` with the planar
+    positions and yaws of ``z^0`` hidden from the encoder: exactly invariant under rigid motions)."""
     grad_clip: float = 5.0
     """Gradient-norm clip (0 = none)."""
     augment: str = "none"
@@ -104,6 +109,8 @@ class TrainConfig:
     """torch device."""
 
     def __post_init__(self) -> None:
+        if self.geometry not in GEOMETRY_MODES:
+            raise UserError(f"unknown geometry {self.geometry!r}; use {' or '.join(GEOMETRY_MODES)}")
         if self.messages not in ("type", "subtype"):
             raise UserError(f"messages must be 'type' or 'subtype', got {self.messages!r}")
         if self.messages == "subtype" and self.edge_arity == EDGE_ARITY:
@@ -333,6 +340,9 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
 
     if config.augment != "none" and config.augment not in AUGMENTATIONS:
         raise UserError(f"unknown augmentation {config.augment!r}; use {', '.join(['none', *AUGMENTATIONS])}")
+    if config.geometry != "absolute" and config.model != "gnn":
+        raise UserError(f"geometry={config.geometry} is implemented for the gnn only, not {config.model}; "
+                        "use geometry=absolute")
     if config.augment != "none" and config.model != "gnn":
         raise UserError(f"augment={config.augment} is implemented for the gnn only, not {config.model}; "
                         "use augment=none")

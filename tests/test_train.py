@@ -339,3 +339,17 @@ def test_gnn_with_one_message_network_per_subtype(data, tmp_path):
     assert p and all(((v >= 0) & (v <= 1)).all() for v in p.values())
     with pytest.raises(UserError, match="messages must be"):
         TrainConfig(model="gnn", messages="per-type")
+
+
+@pytest.mark.parametrize("geometry", ["relative", "invariant"])
+def test_gnn_with_relative_geometry_trains_saves_and_reloads(data, tmp_path, geometry):
+    d, _ = data
+    run = tmp_path / geometry
+    train(_fast("gnn", epochs=2, geometry=geometry), d, run, progress=False)
+    m, back = load_model(run)
+    assert back.geometry == geometry and m.geometry == geometry
+    p1, p2 = predict(m, back, d, "actions"), predict(load_model(run)[0], back, d, "actions")
+    assert p1 and all(np.array_equal(p1[k], p2[k]) and ((p1[k] >= 0) & (p1[k] <= 1)).all() for k in p1)
+    with pytest.raises(UserError, match="geometry=relative is implemented for the gnn only"):
+        train(_fast("mlp", geometry="relative"), d, tmp_path / "m", progress=False)
+    assert not (tmp_path / "m").exists()
