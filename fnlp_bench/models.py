@@ -161,15 +161,19 @@ def _planar_columns() -> list[int]:
     return sorted(cols)
 
 
-def pair_geometry(poses: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+def pair_geometry(poses: torch.Tensor, idx: torch.Tensor, robot: torch.Tensor | None = None) -> torch.Tensor:
     """Relative planar geometry of the arguments of each constraint row: ``(m, k (k-1) PAIR_DIM)``.
 
     ``poses``: :func:`planar_poses` of the batch; ``idx``: ``(m, k)`` argument indices, ``-1`` =
     padding.  For each ordered pair ``(i, j)``, ``i != j`` (row-major over ``i``, then ``j``), with
     both arguments posed: ``[1, dx_i, dy_i, d, dz, cos(yaw_j - yaw_i), sin(yaw_j - yaw_i)]`` where
     ``(dx_i, dy_i)`` is ``p_j - p_i`` in the frame of ``i`` (rotated by ``-yaw_i``), ``d`` its length
-    and ``dz = z_j - z_i`` (m); zeros where either is unposed or padding.  Invariant under any rigid
-    motion of the scene in the plane.
+    and ``dz = z_j - z_i`` (m); zeros where either is unposed or padding.  Where ``robot`` (``(n,)``
+    bool) marks both arguments as robots, only ``[1, d, dz]`` are kept (the other four are zero):
+    training scenes hold their arms in one arrangement, side by side, so the direction and relative
+    yaw of another base would be learnt for that arrangement only, and a third arm across the table
+    (+Robots) would be out of distribution; their distance transfers (``baselines/README.md``).
+    Invariant under any rigid motion of the scene in the plane.
     """
     m, k = idx.shape
     if k < 2 or m == 0:
@@ -184,6 +188,12 @@ def pair_geometry(poses: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
     valid = a[..., 5] * b[..., 5]
     feats = torch.stack([valid, rx, ry, torch.sqrt(rx * rx + ry * ry + 1e-12), b[..., 2] - a[..., 2],
                          ca * cb + sa * sb, ca * sb - sa * cb], -1) * valid[..., None]
+    if robot is not None:
+        rpad = torch.cat([robot, robot.new_zeros(1, dtype=torch.bool)], 0)
+        R = rpad[torch.where(idx >= 0, idx, torch.full_like(idx, poses.shape[0]))]
+        both = (R[:, list(ii)] & R[:, list(jj)])[..., None]
+        keep = torch.tensor([1, 0, 0, 1, 1, 0, 0], dtype=feats.dtype, device=feats.device)
+        feats = torch.where(both, feats * keep, feats)
     return feats.reshape(m, -1)
 
 
@@ -236,6 +246,7 @@ class GNN(nn.Module):
         if self.geometry == "absolute":
             return None
         poses = planar_poses(x, edges)
+        robot = x[:, VARIABLE_CLASSES.index("robot")] > 0.5
         out = {}
         for t, idx in edges.items():
             k = self.edge_arity.get(t)
@@ -243,7 +254,7 @@ class GNN(nn.Module):
                 continue  # aggregate() reports unknown types and too-wide rows
             if idx.shape[1] < k:
                 idx = torch.cat([idx, idx.new_full((idx.shape[0], k - idx.shape[1]), -1)], 1)
-            out[t] = pair_geometry(poses, idx)
+            out[t] = pair_geometry(poses, idx, robot)
         return out
 
     def aggregate(self, h: torch.Tensor, edges: Mapping[str, torch.Tensor],

@@ -145,3 +145,24 @@ def test_geometry_option_is_checked_and_kept_by_build_model():
     assert m.geometry == "relative"
     assert m.message["Kin"][0].in_features == 4 * 64 + 12 * PAIR_DIM
     assert build_model("gnn", {"hidden": 64}).geometry == "absolute"  # configs saved before the option
+
+
+def test_robot_pairs_keep_only_distance_and_height():
+    """Two robots' bases enter a row's geometry by their distance and height difference only
+    (measured from the scene); robot-object pairs keep the full relative pose."""
+    scene, nlp = _nlp(4, n_robots=3)
+    m = GNN(geometry="relative")
+    g = _graph_of(nlp)
+    geo = m.edge_inputs(g.x.double(), g.edges)
+    index = {v.name: i for i, v in enumerate(nlp.variables)}
+    rows = [c for c in nlp.constraints if c.type == "Collision" and c.subtype == "robot-robot"]
+    assert rows
+    coll = g.edges["Collision"]
+    for c in rows:
+        i, j = (index[n] for n in c.variables)
+        k = [r for r in range(len(coll)) if coll[r].tolist()[:2] == [i, j]][0]
+        ra, rb = (scene.robot(nlp.variable(n).entity) for n in c.variables)
+        want = [1.0, 0.0, 0.0, math.hypot(rb.x - ra.x, rb.y - ra.y), rb.z - ra.z, 0.0, 0.0]
+        np.testing.assert_allclose(geo["Collision"][k, :PAIR_DIM].numpy(), want, atol=1e-5)
+    kin = geo["Kin"]
+    assert (kin.reshape(len(kin), -1, PAIR_DIM)[..., [1, 2, 5, 6]].abs() > 1e-3).any()  # robot-object: full pose
