@@ -378,19 +378,21 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
                                                  "otherwise."),
           messages: str = typer.Option("type", help="GNN: one Message network per constraint type, or per "
                                                     "subtype (type/subtype: Kin/pick, Collision/robot-object, ...)."),
-          geometry: str = typer.Option("absolute", help="GNN: absolute (the paper: geometry in z^0 only) | relative "
-                                                        "(each Message also reads the planar pose of every posed "
-                                                        "argument in the frame of every other one) | invariant "
-                                                        "(relative, with z^0's planar positions and yaws hidden)."),
+          geometry: str = typer.Option(None, help="GNN: absolute (the paper: geometry in z^0 only) | relative "
+                                                  "(each Message also reads the planar pose of every posed "
+                                                  "argument in the frame of every other one) | invariant "
+                                                  "(relative, with z^0's planar positions and yaws hidden).  "
+                                                  "Default: relative for gnn, absolute otherwise."),
           progress: bool = typer.Option(True)) -> None:
     """Train a model on the dataset's train split (early stopping on its validation part)."""
-    from .train import TrainConfig, default_augment, train as run
+    from .train import TrainConfig, default_augment, default_geometry, train as run
 
     _check_model(model)
     _check_data(data)
     out = out or Path("runs") / f"{model}-seed{seed}"
     cfg = TrainConfig(model=model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
-                      batch_size=batch_size, patience=patience, messages=messages, geometry=geometry,
+                      batch_size=batch_size, patience=patience, messages=messages,
+                      geometry=geometry if geometry is not None else default_geometry(model),
                       augment=augment if augment is not None else default_augment(model))
     res = run(cfg, data, out, progress=progress)
     _emit({k: v for k, v in res.items() if k != "history"})

@@ -105,13 +105,17 @@ PRESETS: dict[str, Preset] = {
         Preset("quick-v3", _standard(192, 64), shard_size=8, budget_calls=250,
                note="quick-v2 with test splits of 64 NLPs (32 moved infeasible accuracy by +-10 points); "
                     "its Train split and the first 32 NLPs of each test split are quick-v2's, byte for byte"),
+        Preset("quick-v4", _standard(480, 64), shard_size=8, budget_calls=250,
+               note="quick-v3 with a Train split of 480 NLPs (384 for training): the relative-geometry GNN "
+                    "needs about that many to reach 90 % on both classes; its first 192 Train NLPs and its "
+                    "test splits are quick-v3's, byte for byte"),
         Preset("quick-randrobots-v1", _standard(384, 32, robot_layout="random"), shard_size=8, budget_calls=250,
                note="experimental: randomised robot bases (a random side of the table and x per robot, as the "
                     "paper randomises robot positions), 384 Train NLPs; +Robots tests one more robot, not an "
                     "unseen slot"),
     )
 }
-ALIASES = {"tiny": "tiny-v1", "quick": "quick-v3", "paper": "paper-v1"}
+ALIASES = {"tiny": "tiny-v1", "quick": "quick-v4", "paper": "paper-v1"}
 
 
 def get_preset(name: str) -> Preset:

@@ -7,7 +7,8 @@ Every step skips work already done, so an interrupted run resumes where it stopp
   ``model.pt`` exists, then is evaluated unless its ``evaluation.json`` exists, and its leaderboard
   record is written;
 * Table III (conflict extraction race) runs with the first GNN seed unless
-  ``<leaderboard>/table3.json`` exists;
+  ``<leaderboard>/table3.json`` exists and was computed on the same data (dataset checksum) with
+  the same trained GNN (sha256 of its ``model.pt``);
 * the report (tables and figures) is rebuilt from the leaderboard records.
 """
 
@@ -41,8 +42,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     from .evaluate import evaluate_run
     from .generate import generate
     from .report import leaderboard_record, report, write_record
-    from .table3 import run_table3, write_table3
-    from .train import TrainConfig, default_augment, train
+    from .table3 import model_checksum, run_table3, write_table3
+    from .train import default_config, train
 
     preset = get_preset(preset_name)
     family = preset.name.split("-")[0]
@@ -67,7 +68,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
             run = runs / f"{model}-seed{s}"
             if not (run / "model.pt").exists():
                 _log(f"  train {model} seed {s}")
-                train(TrainConfig(model=model, seed=s, epochs=plan["epochs"], augment=default_augment(model)), data,
+                train(default_config(model, seed=s, epochs=plan["epochs"]), data,
                       run, progress=False)
             ev_file, ev_sha = run / "evaluation.json", run / "evaluation.dataset"
             if ev_file.exists() and ev_sha.exists() and ev_sha.read_text().strip() == data_sha:
@@ -78,7 +79,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
             write_record(leaderboard_record(run, data, ev), board)
 
     t3 = board / "table3.json"
-    if t3.exists() and json.loads(t3.read_text()).get("dataset_sha256") == data_sha:
+    done3 = json.loads(t3.read_text()) if t3.exists() else {}
+    if done3.get("dataset_sha256") == data_sha and done3.get("gnn_model_sha256") == model_checksum(runs / "gnn-seed0"):
         _log("[3/4] Table III: done, skipped")
     else:
         n = table3_n or plan["table3"]

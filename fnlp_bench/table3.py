@@ -111,6 +111,13 @@ def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, rest
     }
 
 
+def model_checksum(run_dir: Path | str) -> str:
+    """sha256 of a run's ``model.pt``: which trained GNN a Table III was computed with."""
+    import hashlib
+
+    return hashlib.sha256((Path(run_dir) / "model.pt").read_bytes()).hexdigest()
+
+
 def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
                n_per_split: int = 100, seed: int = 0, *, methods: Sequence[str] | None = None,
                restarts: int | None = None, progress: bool = False, guard: bool = True) -> dict:
@@ -208,6 +215,7 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
         table[split] = {m: [s[m]["solved_norm"], s[m]["time_norm"]] for m in rows}
     return {
         "gnn_run_dir": str(gnn_run_dir),
+        "gnn_model_sha256": model_checksum(gnn_run_dir),
         "data_dir": str(data_dir),
         "dataset_sha256": storage.dataset_checksum(data_dir),
         "n_per_split": int(n_per_split),

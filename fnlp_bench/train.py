@@ -136,6 +136,22 @@ def default_augment(model: str) -> str:
     return "idle-robot" if str(model).lower() == "gnn" else "none"
 
 
+def default_geometry(model: str) -> str:
+    """The geometry ``fnlp-bench train``, ``tune`` and ``reproduce`` use: ``relative`` for the GNN (the
+    pair geometry of each constraint's posed arguments enters its Message, a departure from the paper
+    measured in ``baselines/README.md``; the default since 2026-12-14), ``absolute`` for the MLP
+    baselines (their only mode)."""
+    return "relative" if str(model).lower() == "gnn" else "absolute"
+
+
+def default_config(model: str, **overrides: Any) -> "TrainConfig":
+    """:class:`TrainConfig` of ``model`` with its defaults (:func:`default_augment`,
+    :func:`default_geometry`); ``overrides`` replace fields.  ``baselines/<model>.json`` is this."""
+    kw = {"model": model, "augment": default_augment(model), "geometry": default_geometry(model)}
+    kw.update(overrides)
+    return TrainConfig(**kw)
+
+
 # ----------------------------------------------------------------------------------------------
 # Data
 # ----------------------------------------------------------------------------------------------
@@ -454,7 +470,7 @@ def tune(model: str, data_dir: Path | str, trials: int, storage: str | None = No
     build_model(name)
     if isinstance(base, Mapping):
         base = TrainConfig.from_dict(base)
-    base = dataclasses.replace(base or TrainConfig(augment=default_augment(name)), model=name)
+    base = dataclasses.replace(base or default_config(name), model=name)
     out = Path(out_dir) if out_dir is not None else Path("runs") / f"tune-{name}"
     out.mkdir(parents=True, exist_ok=True)
     storage = storage or f"sqlite:///{out.resolve()}/optuna.db"

@@ -98,3 +98,14 @@ def test_reproduce_tiny_end_to_end(tmp_path):
     r3 = run("reproduce", "--preset", "tiny", "--root", str(tmp_path), "--workers", "2")
     assert r3.returncode == 0 and "evaluate gnn seed 0" in r3.stderr and "evaluate mlp seed 0" not in r3.stderr
     assert (run_dir / "evaluation.dataset").read_text().strip() == sha
+    assert "Table III: done, skipped" in r3.stderr
+    # a Table III computed with another trained GNN is redone
+    import hashlib
+
+    t3 = Path(out["leaderboard"], "table3.json")
+    doc = json.loads(t3.read_text())
+    assert doc["gnn_model_sha256"] == hashlib.sha256((run_dir / "model.pt").read_bytes()).hexdigest()
+    t3.write_text(json.dumps({**doc, "gnn_model_sha256": "0" * 64}))
+    r4 = run("reproduce", "--preset", "tiny", "--root", str(tmp_path), "--workers", "2")
+    assert r4.returncode == 0 and "Table III on 1 infeasible NLPs" in r4.stderr, r4.stderr
+    assert json.loads(t3.read_text())["gnn_model_sha256"] == doc["gnn_model_sha256"]

@@ -36,7 +36,7 @@ def test_registry_is_consistent():
     for name, p in PRESETS.items():
         assert p.name == name and set(p.splits) == set(SPLITS)
         assert 0 < p.n_val() < p.splits["train"].n
-    assert get_preset("quick").name == "quick-v3"
+    assert get_preset("quick").name == "quick-v4"
     assert get_preset("paper").splits["train"].n == 4800
     assert get_preset("paper").splits["actions"].length == (8, 10)
     assert get_preset("quick").splits["robots"].robots == 3
@@ -199,16 +199,19 @@ def test_labels_of_a_released_preset_are_unchanged():
         assert (rec["feasible"], rec["mis"], got) == (r["feasible"], r["mis"], r["labelling"]), rec["nlp_id"]
 
 
-def test_quick_v3_repeats_quick_v2_where_they_overlap():
-    """quick-v3 only enlarges quick-v2's test splits: an NLP index present in both is the same record
-    (seeds depend on (seed, split, index) only, and the recipes agree)."""
+@pytest.mark.parametrize("old, new", [("quick-v2", "quick-v3"), ("quick-v3", "quick-v4")])
+def test_quick_versions_repeat_each_other_where_they_overlap(old, new):
+    """quick-v3 only enlarges quick-v2's test splits, quick-v4 quick-v3's Train split: an NLP index
+    present in both is the same record (seeds depend on (seed, split, index) only, and the recipes
+    agree)."""
     from fnlp_bench.generate import make_record
 
     for split in ("train", "robots"):
-        a, _ = make_record(get_preset("quick-v2"), split, 1, 0)
-        b, _ = make_record(get_preset("quick-v3"), split, 1, 0)
+        a, _ = make_record(get_preset(old), split, 1, 0)
+        b, _ = make_record(get_preset(new), split, 1, 0)
         assert a["scene_json"] == b["scene_json"] and a["mis"] == b["mis"] and a["labelling"] == b["labelling"]
         assert np.array_equal(a["features"], b["features"])
+    assert get_preset("quick-v4").splits["train"].n == 480 and get_preset("quick-v4").n_val() == 96
 
 
 def test_bench_generate_counts_the_prefix_and_projects_the_preset(reference, tmp_path):

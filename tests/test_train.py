@@ -306,10 +306,12 @@ def test_baselines_json_is_the_default_config(model):
     """baselines/<model>.json documents what `fnlp-bench train --model M` runs: keep it true."""
     from pathlib import Path
 
-    from fnlp_bench.train import default_augment
+    from fnlp_bench.train import default_augment, default_config, default_geometry
 
     doc = json.loads((Path(__file__).resolve().parents[1] / "baselines" / f"{model}.json").read_text())
-    assert doc == TrainConfig(model=model, augment=default_augment(model)).to_dict()
+    assert doc == default_config(model).to_dict()
+    assert (doc["augment"], doc["geometry"]) == (default_augment(model), default_geometry(model))
+    assert doc["geometry"] == ("relative" if model == "gnn" else "absolute")
 
 
 def test_bench_infer_reports_throughput_shape(data, tmp_path):
