@@ -388,12 +388,12 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
     from .train import TrainConfig, default_augment, default_geometry, train as run
 
     _check_model(model)
-    _check_data(data)
     out = out or Path("runs") / f"{model}-seed{seed}"
     cfg = TrainConfig(model=model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
                       batch_size=batch_size, patience=patience, messages=messages,
                       geometry=geometry if geometry is not None else default_geometry(model),
                       augment=augment if augment is not None else default_augment(model))
+    _check_data(data)
     res = run(cfg, data, out, progress=progress)
     _emit({k: v for k, v in res.items() if k != "history"})
 

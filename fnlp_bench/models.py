@@ -12,6 +12,9 @@ the variable is *feasible* (``y = 1``: in no minimal infeasible subgraph).
   (``Equal``, ``Kin``, ``PoseDiff``, ``Collision``), not per subtype: the variable classes in
   ``z^0`` already tell a pick's ``Kin`` from a place's, and a robot-object ``Collision`` from an
   object-object one.
+* ``GNN(geometry="relative")`` (the default of ``fnlp-bench train``, a departure from the paper):
+  every Message input also carries the planar pose of each posed argument in the frame of each
+  other one (:func:`pair_geometry`, ``docs/formulation.md`` §4.1).
 * :class:`MLP` / :class:`MLPSeq` — ``ŷ_i = MLP(z̃_i, A, C)`` with inputs from :func:`mlp_inputs`;
   ``MLPSeq`` encodes ``A`` with a GRU instead of flattening it.
 

@@ -58,6 +58,7 @@ def test_unknown_names_exit_2(tmp_path):
     assert_user_error(run("extract", "--method", "quickxplian"), "did you mean 'quickxplain'")
     assert_user_error(run("generate", "--preset", "quik", "--out", str(tmp_path / "d")), "did you mean 'quick'")
     assert_user_error(run("train", "--model", "gnnn", "--data", str(tmp_path)), "did you mean 'gnn'")
+    assert_user_error(run("train", "--geometry", "polar", "--data", str(tmp_path)), "unknown geometry 'polar'")
     assert_user_error(run("evaluate", "--run", str(tmp_path / "none"), "--data", str(tmp_path)), "model.pt")
     assert not (tmp_path / "d").exists() or not (tmp_path / "d" / "manifest.json").exists()
 
