@@ -385,14 +385,14 @@ def train(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
                                                   "Default: relative for gnn, absolute otherwise."),
           progress: bool = typer.Option(True)) -> None:
     """Train a model on the dataset's train split (early stopping on its validation part)."""
-    from .train import TrainConfig, default_augment, default_geometry, train as run
+    from .train import default_config, train as run
 
     _check_model(model)
     out = out or Path("runs") / f"{model}-seed{seed}"
-    cfg = TrainConfig(model=model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
-                      batch_size=batch_size, patience=patience, messages=messages,
-                      geometry=geometry if geometry is not None else default_geometry(model),
-                      augment=augment if augment is not None else default_augment(model))
+    chosen = {"augment": augment, "geometry": geometry}  # None: the model's default (default_config)
+    cfg = default_config(model, seed=seed, epochs=epochs, hidden=hidden, rounds=rounds, lr=lr,
+                         batch_size=batch_size, patience=patience, messages=messages,
+                         **{k: v for k, v in chosen.items() if v is not None})
     _check_data(data)
     res = run(cfg, data, out, progress=progress)
     _emit({k: v for k, v in res.items() if k != "history"})

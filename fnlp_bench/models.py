@@ -181,8 +181,8 @@ def pair_geometry(poses: torch.Tensor, idx: torch.Tensor, robot: torch.Tensor | 
     m, k = idx.shape
     if k < 2 or m == 0:
         return poses.new_zeros(m, 0)
-    ppad = torch.cat([poses, poses.new_zeros(1, 6)], 0)
-    P = ppad[torch.where(idx >= 0, idx, torch.full_like(idx, poses.shape[0]))]  # (m, k, 6)
+    safe = torch.where(idx >= 0, idx, torch.full_like(idx, poses.shape[0]))  # padding reads row n
+    P = torch.cat([poses, poses.new_zeros(1, 6)], 0)[safe]  # (m, k, 6)
     ii, jj = zip(*[(i, j) for i in range(k) for j in range(k) if i != j])
     a, b = P[:, list(ii)], P[:, list(jj)]  # (m, k(k-1), 6)
     ca, sa, cb, sb = a[..., 3], a[..., 4], b[..., 3], b[..., 4]
@@ -192,12 +192,18 @@ def pair_geometry(poses: torch.Tensor, idx: torch.Tensor, robot: torch.Tensor | 
     feats = torch.stack([valid, rx, ry, torch.sqrt(rx * rx + ry * ry + 1e-12), b[..., 2] - a[..., 2],
                          ca * cb + sa * sb, ca * sb - sa * cb], -1) * valid[..., None]
     if robot is not None:
-        rpad = torch.cat([robot, robot.new_zeros(1, dtype=torch.bool)], 0)
-        R = rpad[torch.where(idx >= 0, idx, torch.full_like(idx, poses.shape[0]))]
+        R = torch.cat([robot, robot.new_zeros(1, dtype=torch.bool)], 0)[safe]
         both = (R[:, list(ii)] & R[:, list(jj)])[..., None]
         keep = torch.tensor([1, 0, 0, 1, 1, 0, 0], dtype=feats.dtype, device=feats.device)
         feats = torch.where(both, feats * keep, feats)
     return feats.reshape(m, -1)
+
+
+def _pad_to(idx: torch.Tensor, k: int) -> torch.Tensor:
+    """Constraint rows ``(m, <= k)`` padded with ``-1`` slots to arity ``k``."""
+    if idx.shape[1] >= k:
+        return idx
+    return torch.cat([idx, idx.new_full((idx.shape[0], k - idx.shape[1]), -1)], 1)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -255,9 +261,7 @@ class GNN(nn.Module):
             k = self.edge_arity.get(t)
             if k is None or idx.numel() == 0 or idx.shape[1] > k:
                 continue  # aggregate() reports unknown types and too-wide rows
-            if idx.shape[1] < k:
-                idx = torch.cat([idx, idx.new_full((idx.shape[0], k - idx.shape[1]), -1)], 1)
-            out[t] = pair_geometry(poses, idx, robot)
+            out[t] = pair_geometry(poses, _pad_to(idx, k), robot)
         return out
 
     def aggregate(self, h: torch.Tensor, edges: Mapping[str, torch.Tensor],
@@ -275,8 +279,7 @@ class GNN(nn.Module):
                 continue
             if idx.shape[1] > k:
                 raise ValueError(f"{t} constraints have {idx.shape[1]} variables, the GNN was built for {k}")
-            if idx.shape[1] < k:
-                idx = torch.cat([idx, idx.new_full((idx.shape[0], k - idx.shape[1]), -1)], 1)
+            idx = _pad_to(idx, k)
             safe = torch.where(idx >= 0, idx, torch.full_like(idx, n))
             inp = hpad[safe].reshape(idx.shape[0], k * d)  # ordered concatenation
             if edge_inputs is not None:
