@@ -1166,26 +1166,39 @@ class ModelGuided(MISAlgorithm):
 # --------------------------------------------------------------------------------------
 
 
-def _add_edge(trans: list[int], edge: int) -> list[int]:
-    """Berge step: minimal transversals of H + {edge} from those of H (bitmask ints)."""
+def _add_edge(trans: list[int], edge: int, edges: list[int]) -> list[int]:
+    """Berge step: minimal transversals of H + {edge} from those (``trans``) of H = ``edges``
+    (bitmask ints).
+
+    The transversals hitting ``edge`` stay.  Every other ``t`` gives the candidates ``t | b``,
+    ``b`` in ``edge``; such a candidate is minimal iff each ``v`` in ``t`` keeps a *private* edge
+    of H without ``b`` (an edge that ``t`` meets in ``v`` only), since ``t - v`` then misses that
+    edge while ``t`` itself misses ``edge``.  This test costs O(|H|) per ``t`` instead of a
+    comparison with every other transversal.  The new ones come in (size, value) order.
+    """
     keep: list[int] = []
     cands: set[int] = set()
     for t in trans:
         if t & edge:
             keep.append(t)
-        else:
-            e = edge
-            while e:
-                b = e & -e
-                cands.add(t | b)
-                e ^= b
-    accepted: list[int] = []
-    for c in sorted(cands, key=lambda c: (c.bit_count(), c)):
-        nc = ~c
-        if any(not (k & nc) for k in keep) or any(not (a & nc) for a in accepted):
             continue
-        accepted.append(c)
-    return keep + accepted
+        allowed = edge  # the b in edge for which every v in t keeps a private edge without b
+        if t:
+            private: dict[int, int] = {}  # bit v -> the elements missing from some private edge of v
+            for e in edges:
+                inter = e & t
+                if inter and not inter & (inter - 1):
+                    private[inter] = private.get(inter, 0) | ~e
+            r = t
+            while r and allowed:
+                v = r & -r
+                allowed &= private.get(v, 0)
+                r ^= v
+        while allowed:
+            b = allowed & -allowed
+            cands.add(t | b)
+            allowed ^= b
+    return keep + sorted(cands, key=lambda c: (c.bit_count(), c))
 
 
 class _Marco:
@@ -1207,15 +1220,21 @@ class _Marco:
         self.pos = {e: i for i, e in enumerate(self.elems)}
         self.full = (1 << len(self.elems)) - 1
         self.trans: list[int] = [0]
+        self.edges: list[int] = []  # the hypergraph of the found MIS, as masks
         for m in known_mis:
             m = frozenset(m)
             if m <= x:
-                self.trans = _add_edge(self.trans, self._mask(m))
+                self._block(m)
         self.tested: set[int] = set()
         self.mis: list[frozenset] = []
         self.mss: list[frozenset] = []
         self.complete = False
         self.stopped_by: str | None = None
+
+    def _block(self, m: frozenset) -> None:
+        edge = self._mask(m)
+        self.trans = _add_edge(self.trans, edge, self.edges)
+        self.edges.append(edge)
 
     def _mask(self, s: Iterable) -> int:
         m = 0
@@ -1250,7 +1269,7 @@ class _Marco:
                     if max_mis is not None and len(self.mis) >= max_mis:
                         self.stopped_by = "max_mis"
                         return
-                    self.trans = _add_edge(self.trans, self._mask(m))
+                    self._block(m)
                     pending = deque(
                         sorted((t for t in self.trans if t not in self.tested), key=lambda t: (t.bit_count(), t))
                     )

@@ -55,7 +55,7 @@ def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict
     scene = random_scene(rng, n_robots=spec.robots, n_blocks=spec.blocks, n_obstacles=spec.obstacles,
                          robot_layout=spec.robot_layout)
     length = int(rng.integers(spec.length[0], spec.length[1] + 1))
-    actions = random_sequence(scene, length, rng)
+    actions = random_sequence(scene, length, rng, handover_weight=spec.handover_weight)
     t0 = time.perf_counter()
     nlp = build_nlp(scene, actions)
     build_s = time.perf_counter() - t0

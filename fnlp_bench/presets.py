@@ -22,6 +22,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 from .errors import UserError
+from .sequences import matched_handover_weight
 
 SPLITS = ("train", "blocks", "robots", "actions")
 
@@ -38,6 +39,8 @@ class SplitSpec:
     #: robot bases: ``"slots"`` (fixed slots, jittered) or ``"random"`` (a random side and x per
     #: robot); see :func:`fnlp_bench.scene.random_scene`
     robot_layout: str = "slots"
+    #: composition weight of handover moves (``fnlp_bench.sequences``; 1 = uniform compositions)
+    handover_weight: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -73,15 +76,23 @@ def _split_dict(spec: SplitSpec) -> dict:
     d = asdict(spec)
     if d["robot_layout"] == "slots":
         del d["robot_layout"]
+    if d["handover_weight"] == 1.0:
+        del d["handover_weight"]
     return d
 
 
-def _standard(n_train: int, n_test: int, robot_layout: str = "slots") -> dict[str, SplitSpec]:
+def _standard(n_train: int, n_test: int, robot_layout: str = "slots",
+              matched_handovers: bool = False) -> dict[str, SplitSpec]:
+    """The four splits of paper §V-A.  ``matched_handovers``: +Actions draws its compositions with
+    the weight that gives it Train's expected share of handover moves (0.190; uniform compositions
+    give lengths 8-10 a share of 0.245), so that it differs from Train in length only."""
+    train_len, actions_len = (4, 7), (8, 10)
+    w = matched_handover_weight(actions_len, train_len) if matched_handovers else 1.0
     return {
-        "train": SplitSpec(n_train, robot_layout=robot_layout),
-        "blocks": SplitSpec(n_test, blocks=5, robot_layout=robot_layout),
-        "robots": SplitSpec(n_test, robots=3, robot_layout=robot_layout),
-        "actions": SplitSpec(n_test, length=(8, 10), robot_layout=robot_layout),
+        "train": SplitSpec(n_train, length=train_len, robot_layout=robot_layout),
+        "blocks": SplitSpec(n_test, blocks=5, length=train_len, robot_layout=robot_layout),
+        "robots": SplitSpec(n_test, robots=3, length=train_len, robot_layout=robot_layout),
+        "actions": SplitSpec(n_test, length=actions_len, robot_layout=robot_layout, handover_weight=w),
     }
 
 
@@ -109,13 +120,20 @@ PRESETS: dict[str, Preset] = {
                note="quick-v3 with a Train split of 480 NLPs (384 for training): the relative-geometry GNN "
                     "needs about that many to reach 90 % on both classes; its first 192 Train NLPs and its "
                     "test splits are quick-v3's, byte for byte"),
+        Preset("quick-v5", _standard(480, 64, matched_handovers=True), shard_size=8, budget_calls=250,
+               note="quick-v4 with a +Actions split whose share of handover moves is Train's (handovers are "
+                    "almost always infeasible, and uniform compositions made them 1.3x more frequent per move "
+                    "in 8-10 actions); Train, +Blocks and +Robots are quick-v4's, byte for byte"),
+        Preset("paper-v2", _standard(4800, 500, matched_handovers=True), shard_size=16, budget_calls=800,
+               note="paper-v1 with quick-v5's +Actions rule; Train, +Blocks and +Robots are paper-v1's, "
+                    "byte for byte"),
         Preset("quick-randrobots-v1", _standard(384, 32, robot_layout="random"), shard_size=8, budget_calls=250,
                note="experimental: randomised robot bases (a random side of the table and x per robot, as the "
                     "paper randomises robot positions), 384 Train NLPs; +Robots tests one more robot, not an "
                     "unseen slot"),
     )
 }
-ALIASES = {"tiny": "tiny-v1", "quick": "quick-v4", "paper": "paper-v1"}
+ALIASES = {"tiny": "tiny-v1", "quick": "quick-v5", "paper": "paper-v2"}
 
 
 def get_preset(name: str) -> Preset:

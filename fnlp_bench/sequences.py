@@ -7,9 +7,13 @@ gripper empty:
 * a handover move ``pick r o; handover r w o; place w o s`` (3 actions), or
 * a final lone ``pick r o`` (1 action; the sequence ends with the object held).
 
-A sequence of length ``L`` is a random composition of ``L`` into parts of 2 and 3; an odd
-length uses, with probability ``LONE_PICK_P``, moves of 2 and a final lone pick instead of a
-handover move.  The
+A sequence of length ``L`` is a random composition of ``L`` into parts of 2 and 3, drawn with
+probability proportional to ``handover_weight ** (number of 3-parts)`` (1: uniform over the
+compositions); an odd length uses, with probability ``LONE_PICK_P``, moves of 2 and a final lone
+pick instead.  Uniform compositions make handover moves more frequent in longer sequences (a share
+of 0.190 of the moves at lengths 4-7, 0.245 at 8-10); :func:`matched_handover_weight` gives the
+weight with which a length range has the same expected share of handover moves as another
+(:func:`handover_move_share`).  The
 *goal type* decides which objects move where (``rng`` draws it uniformly unless given):
 
 * ``tower``: blocks are stacked, the first on a pad (or the table), each next one on the previous;
@@ -41,30 +45,76 @@ TARGET_REACH = 0.75  #: m, horizontal base-to-support distance counted as "withi
 LONE_PICK_P = 0.5
 
 
-def _compositions(L: int, rng: np.random.Generator) -> list[int]:
+def _options(L: int) -> list[int]:
+    """The numbers of 3-parts of the compositions of ``L`` into parts of 2 and 3."""
+    return [n3 for n3 in range(L // 3 + 1) if (L - 3 * n3) % 2 == 0]
+
+
+def _compositions(L: int, rng: np.random.Generator, handover_weight: float = 1.0) -> list[int]:
     if L < 2:
         raise UserError(f"sequence length must be >= 2 (got {L}): every move is at least pick + place")
-    options = []
-    for n3 in range(L // 3 + 1):
-        rest = L - 3 * n3
-        if rest % 2 == 0:
-            options.append([3] * n3 + [2] * (rest // 2))
+    options = _options(L)
     if not options:
         raise UserError(f"cannot compose a sequence of length {L} from moves of 2 and 3 actions")
-    parts = list(options[rng.integers(len(options))])
+    if handover_weight == 1.0:  # uniform (the rng draw of the presets made before the weight existed)
+        n3 = options[rng.integers(len(options))]
+    else:
+        w = np.array([float(handover_weight) ** k for k in options])
+        n3 = options[rng.choice(len(options), p=w / w.sum())]
+    parts = [3] * n3 + [2] * ((L - 3 * n3) // 2)
     rng.shuffle(parts)
     return parts
+
+
+def handover_move_share(lengths: tuple[int, int], handover_weight: float = 1.0) -> float:
+    """Expected share of handover moves among all moves, lengths uniform in ``lengths`` (inclusive).
+
+    Exact under :func:`random_sequence`'s composition rule (a lone final pick counts as a move)
+    for scenes with at least two robots.
+    """
+    if not handover_weight > 0:
+        raise UserError(f"handover_weight must be > 0 (got {handover_weight})")
+    hand = moves = 0.0
+    for L in range(lengths[0], lengths[1] + 1):
+        options = _options(L)
+        w = np.array([float(handover_weight) ** k for k in options])
+        p = w / w.sum()
+        h = float(np.dot(p, options))
+        m = float(np.dot(p, [k + (L - 3 * k) // 2 for k in options]))
+        if L % 2 == 1:  # lone final pick: L // 2 two-action moves and the pick, no handover
+            h = (1 - LONE_PICK_P) * h
+            m = LONE_PICK_P * (L // 2 + 1) + (1 - LONE_PICK_P) * m
+        hand += h
+        moves += m
+    return hand / moves
+
+
+def matched_handover_weight(lengths: tuple[int, int], reference: tuple[int, int]) -> float:
+    """The ``handover_weight`` with which ``lengths`` has the share of handover moves that
+    ``reference`` has with uniform compositions (bisection on the log weight, 60 steps)."""
+    target = handover_move_share(reference)
+    lo, hi = -10.0, 10.0
+    if not handover_move_share(lengths, np.exp(lo)) <= target <= handover_move_share(lengths, np.exp(hi)):
+        raise UserError(f"no handover weight gives lengths {lengths} the handover share of {reference}")
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if handover_move_share(lengths, float(np.exp(mid))) < target:
+            lo = mid
+        else:
+            hi = mid
+    return round(float(np.exp(0.5 * (lo + hi))), 6)
 
 
 def _clear(state: SymbolicState, name: str) -> bool:
     return all(p != name for p in state.parents.values())
 
 
-def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: str | None = None) -> list[Action]:
+def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: str | None = None,
+                    handover_weight: float = 1.0) -> list[Action]:
     """A symbolically valid sequence of exactly ``length`` actions (see the module docstring)."""
     if len(scene.robots) < 1:
         raise UserError("scene has no robot; add one to its 'robots' list")
-    parts = _compositions(length, rng)
+    parts = _compositions(length, rng, handover_weight)
     # an odd length needs one 3-action move: a handover move, or (with probability
     # LONE_PICK_P) two-action moves followed by a final lone pick (the object stays held)
     lone_pick = False

@@ -847,10 +847,38 @@ def _median(x: np.ndarray) -> float | None:
     return float(np.median(x)) if x.size else None
 
 
+#: what :func:`mis_kind` calls a conflict, by the ``Kin`` constraints inside it (first match wins)
+MIS_KINDS = ("handover", "pick", "place", "no-kin")
+
+
+def mis_kind(mis: set[int], constraints: Iterable[tuple[str, str, Iterable[int]]]) -> str:
+    """The kind of a conflict: ``handover`` if a ``Kin/handover`` constraint lies inside it (all of
+    its variables in ``mis``), else ``pick``, else ``place`` the same way, else ``no-kin`` (it
+    conflicts through `Pos`, `Ref`, `Grasp`, `PoseDiff` and collision rows only).
+    ``constraints``: ``(type, subtype, variable indices)`` of the NLP."""
+    inside = {sub for t, sub, vs in constraints if t == "Kin" and mis.issuperset(vs)}
+    return next((k for k in MIS_KINDS[:3] if k in inside), "no-kin")
+
+
+def _kind_stats(has_handover: np.ndarray, feasible: np.ndarray, kinds: np.ndarray,
+                kind_nlp: np.ndarray) -> dict:
+    """Conflict kinds (:func:`mis_kind`) and the infeasible share with and without a handover."""
+    inf = ~feasible
+    return {
+        "mis_kind_histogram": {k: int(np.sum(kinds == k)) for k in MIS_KINDS},
+        "infeasible_nlps_with_handover_mis": int(np.sum(inf & kind_nlp)),
+        "nlps_with_handover": int(np.sum(has_handover)),
+        "infeasible_share_with_handover": _share(inf[has_handover]),
+        "infeasible_share_without_handover": _share(inf[~has_handover]),
+    }
+
+
 def _stats(nl: dict[str, np.ndarray], mis_size: np.ndarray, certified: np.ndarray, wall: np.ndarray,
-           solver: np.ndarray) -> dict:
+           solver: np.ndarray, kinds: np.ndarray | None = None) -> dict:
     feasible = nl["feasible"]
     calls = nl["labelling_calls_feasible"] + nl["labelling_calls_infeasible"]
+    extra = {} if kinds is None else {"conflicts": _kind_stats(nl["has_handover"], feasible, kinds,
+                                                                 nl["handover_mis"])}
     return {
         "n_nlps": int(feasible.size),
         "n_feasible": int(feasible.sum()),
@@ -874,7 +902,7 @@ def _stats(nl: dict[str, np.ndarray], mis_size: np.ndarray, certified: np.ndarra
             "median_solver_time_s": _median(solver[np.isfinite(solver)]),
             "total_wall_time_s": float(wall[np.isfinite(wall)].sum()),
         },
-    }
+    } | extra
 
 
 def _shard_timings(marker: Path) -> dict[str, tuple[float, float]]:
@@ -901,7 +929,10 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     ``median_calls_infeasible``, ``certified_share`` (of MIS), ``budget_hit_share``,
     ``complete_share``, ``dropped_false_mis`` (sum), and, from the ``{shard}.done.json`` markers
     when present, ``n_timed`` (NLPs with a timing), ``median_wall_time_s``,
-    ``median_solver_time_s``, ``total_wall_time_s``.  Shares and medians are ``None`` when
+    ``median_solver_time_s``, ``total_wall_time_s``.  ``conflicts``: ``mis_kind_histogram``
+    (:func:`mis_kind` -> MIS), ``infeasible_nlps_with_handover_mis``, ``nlps_with_handover`` (a
+    ``handover`` in the action sequence), ``infeasible_share_with_handover`` and
+    ``infeasible_share_without_handover``.  Shares and medians are ``None`` when
     undefined.  Histogram keys are strings (JSON).
     """
     d = Path(directory)
@@ -910,6 +941,7 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     cols = ["nlp_id", "split", "n_variables", "n_constraints", "feasible", "n_mis"] + [
         f"labelling_{k}" for k in LABELLING_FIELDS]
     nl_parts, size_parts, cert_parts, mis_split, wall_parts, solver_parts = [], [], [], [], [], []
+    kind_parts, hand_parts, hmis_parts = [], [], []
     for shard in list_shards(d):
         files = shard_files(shard)
         nl = _read_table(d / files["nlps"], cols)
@@ -920,6 +952,11 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
         keep_mis = np.ones(len(mis_split_np), bool) if keep is None else np.isin(mis_split_np, list(keep))
         if not keep_nlp.any():
             continue
+        kinds, hmis = _shard_mis_kinds(d, files, nl["nlp_id"].to_pylist(), mt)
+        acts = _read_table(d / files["nlps"], ["actions"])["actions"].to_pylist()
+        hand_parts.append(np.array([any(a.startswith("handover") for a in x) for x in acts], bool)[keep_nlp])
+        hmis_parts.append(hmis[keep_nlp])
+        kind_parts.append(kinds[keep_mis])
         nl = nl.filter(pa.array(keep_nlp))
         nl_parts.append(nl)
         size_parts.append(pc.list_value_length(mt["variables"]).to_numpy(zero_copy_only=False)[keep_mis])
@@ -940,9 +977,28 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
     sizes, cert, ms = cat(size_parts, np.int64), cat(cert_parts, bool), cat(mis_split, object)
     wall, solver = cat(wall_parts, float), cat(solver_parts, float)
-    out = {"splits": {}, "total": _stats(nl, sizes, cert, wall, solver)}
+    kinds = cat(kind_parts, object)
+    nl["has_handover"], nl["handover_mis"] = cat(hand_parts, bool), cat(hmis_parts, bool)
+    out = {"splits": {}, "total": _stats(nl, sizes, cert, wall, solver, kinds)}
     for s in sorted(set(split_col.tolist())):
         m = split_col == s
         mm = ms == s
-        out["splits"][s] = _stats({c: v[m] for c, v in nl.items()}, sizes[mm], cert[mm], wall[m], solver[m])
+        out["splits"][s] = _stats({c: v[m] for c, v in nl.items()}, sizes[mm], cert[mm], wall[m], solver[m],
+                                  kinds[mm])
     return out
+
+
+def _shard_mis_kinds(d: Path, files: Mapping[str, str], nlp_ids: list[str], mis: pa.Table
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`mis_kind` of every MIS of a shard, in file order; per NLP whether one is ``handover``)."""
+    con = _read_table(d / files["constraints"], ["nlp_id", "type", "subtype", "variables"])
+    by_nlp: dict[str, list] = {}
+    for i, t, sub, vs in zip(con["nlp_id"].to_pylist(), con["type"].to_pylist(), con["subtype"].to_pylist(),
+                             con["variables"].to_pylist()):
+        if t == "Kin":
+            by_nlp.setdefault(i, []).append((t, sub, vs))
+    mis_ids = _read_table(d / files["mis"], ["nlp_id"])["nlp_id"].to_pylist()
+    kinds = np.array([mis_kind(set(vs), by_nlp.get(i, ())) for i, vs in zip(mis_ids, mis["variables"].to_pylist())],
+                     dtype=object)
+    with_h = {i for i, k in zip(mis_ids, kinds) if k == "handover"}
+    return kinds, np.array([i in with_h for i in nlp_ids], bool)

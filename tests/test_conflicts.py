@@ -562,3 +562,29 @@ def test_model_guided_enumerate_follows_schedule():
     assert raw.calls == 2 + 2 + 2
     mg2 = ModelGuided(SyntheticOracle(mis), scores, components=graph)
     assert mg2.compute(range(n)) == frozenset({1, 2})
+
+
+def test_berge_step_gives_exactly_the_minimal_transversals():
+    """``_add_edge`` against brute force: all minimal hitting sets of random hypergraphs over 9
+    elements, edge by edge; the kept transversals first (in their order), then the new ones in
+    (size, value) order."""
+    from fnlp_bench.conflicts import _add_edge
+
+    rng = np.random.default_rng(11)
+    n = 9
+    for _ in range(60):
+        edges: list[int] = []
+        trans = [0]
+        for _ in range(int(rng.integers(1, 7))):
+            e = 0
+            for b in rng.choice(n, size=int(rng.integers(1, 6)), replace=False):
+                e |= 1 << int(b)
+            old = trans
+            trans = _add_edge(trans, e, edges)
+            edges.append(e)
+            hitting = [s for s in range(1 << n) if all(s & f for f in edges)]
+            minimal = {s for s in hitting if not any(h != s and h & s == h for h in hitting)}
+            assert set(trans) == minimal and len(trans) == len(minimal)
+            kept = [t for t in old if t & e]
+            assert trans[:len(kept)] == kept
+            assert trans[len(kept):] == sorted(trans[len(kept):], key=lambda c: (c.bit_count(), c))

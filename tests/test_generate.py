@@ -36,7 +36,7 @@ def test_registry_is_consistent():
     for name, p in PRESETS.items():
         assert p.name == name and set(p.splits) == set(SPLITS)
         assert 0 < p.n_val() < p.splits["train"].n
-    assert get_preset("quick").name == "quick-v4"
+    assert get_preset("quick").name == "quick-v5"
     assert get_preset("paper").splits["train"].n == 4800
     assert get_preset("paper").splits["actions"].length == (8, 10)
     assert get_preset("quick").splits["robots"].robots == 3
@@ -199,9 +199,10 @@ def test_labels_of_a_released_preset_are_unchanged():
         assert (rec["feasible"], rec["mis"], got) == (r["feasible"], r["mis"], r["labelling"]), rec["nlp_id"]
 
 
-@pytest.mark.parametrize("old, new", [("quick-v2", "quick-v3"), ("quick-v3", "quick-v4")])
+@pytest.mark.parametrize("old, new", [("quick-v2", "quick-v3"), ("quick-v3", "quick-v4"), ("quick-v4", "quick-v5")])
 def test_quick_versions_repeat_each_other_where_they_overlap(old, new):
-    """quick-v3 only enlarges quick-v2's test splits, quick-v4 quick-v3's Train split: an NLP index
+    """quick-v3 only enlarges quick-v2's test splits, quick-v4 quick-v3's Train split, quick-v5 changes
+    only quick-v4's +Actions rule: an NLP index
     present in both is the same record (seeds depend on (seed, split, index) only, and the recipes
     agree)."""
     from fnlp_bench.generate import make_record

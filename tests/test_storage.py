@@ -363,7 +363,33 @@ def test_statistics(dataset):
     assert s["labelling"]["median_calls"] == pytest.approx(np.median(calls))
     cert = [c for r in rs for c in r["labelling"]["certified"]]
     assert s["labelling"]["certified_share"] == pytest.approx(np.mean(cert))
+    # conflict kinds, from the records by hand: the Kin subtypes whose variables all lie in the MIS
+    want = {"handover": 0, "pick": 0, "place": 0, "no-kin": 0}
+    with_h_mis = 0
+    for r in rs:
+        c = r["constraints"]
+        ks = [{sub for t, sub, vs in zip(c["type"], c["subtype"], c["variables"]) if t == "Kin" and set(vs) <= set(m)}
+              for m in r["mis"]]
+        for k in ks:
+            want["handover" if "handover" in k else "pick" if "pick" in k else "place" if "place" in k else "no-kin"] += 1
+        with_h_mis += any("handover" in k for k in ks)
+    cf = s["conflicts"]
+    assert cf["mis_kind_histogram"] == want and sum(want.values()) == s["n_mis"]
+    assert cf["infeasible_nlps_with_handover_mis"] == with_h_mis
+    assert cf["nlps_with_handover"] == 0  # the fake sequences have no handover
+    assert cf["infeasible_share_with_handover"] is None
+    assert cf["infeasible_share_without_handover"] == pytest.approx(s["infeasible_share"])
     json.dumps(st, allow_nan=False)
+
+
+def test_mis_kind():
+    cons = [("Kin", "pick", [0, 1]), ("Kin", "handover", [1, 2, 3]), ("Kin", "place", [3, 4]),
+            ("Collision", "robot-robot", [2, 5])]
+    assert storage.mis_kind({0, 1, 2}, cons) == "pick"
+    assert storage.mis_kind({0, 1, 2, 3}, cons) == "handover"  # handover wins over pick
+    assert storage.mis_kind({3, 4}, cons) == "place"
+    assert storage.mis_kind({2, 5}, cons) == "no-kin"  # a collision row is not a Kin
+    assert storage.mis_kind({1, 2}, cons) == "no-kin"  # the handover's variables are not all inside
 
 
 def test_incomplete_shard_invisible(tmp_path):
