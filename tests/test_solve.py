@@ -264,6 +264,17 @@ def test_e_handover_between_neighbouring_arms_is_feasible():
     assert check_witness(nlp, r.witness).ok
 
 
+def test_e_handover_of_a_longer_block_is_feasible_and_passes_pybullet():
+    """The same handover with a 0.20 m block (grasps up to 0.16 m apart): solved, and the witness
+    is collision-free in PyBullet; at 0.18 m it is still infeasible (the dataset card's numbers)."""
+    acts = [Action("pick", "r0", "b0"), Action("handover", "r0", "b0", "r1"), Action("place", "r1", "b0", "table")]
+    nlp = build_nlp(scene_of(Object("b0", "block", (0.06, 0.20, 0.09), "table", (-0.4, 0.15, 0.0))), acts)
+    r = solve(nlp)
+    assert r.feasible and check_witness(nlp, r.witness).ok
+    short = build_nlp(scene_of(Object("b0", "block", (0.06, 0.18, 0.09), "table", (-0.4, 0.15, 0.0))), acts)
+    assert not solve(short).feasible
+
+
 # ----------------------------------------------------------------------------------------------
 # random instances: every feasible verdict passes PyBullet
 # ----------------------------------------------------------------------------------------------
