@@ -33,6 +33,8 @@ itself is decided by the NLP.  Every generated sequence is validated with :func:
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .actions import Action, SymbolicState, apply, initial_state, simulate
@@ -59,11 +61,16 @@ def _compositions(L: int, rng: np.random.Generator, handover_weight: float = 1.0
     if handover_weight == 1.0:  # uniform (the rng draw of the presets made before the weight existed)
         n3 = options[rng.integers(len(options))]
     else:
-        w = np.array([float(handover_weight) ** k for k in options])
-        n3 = options[rng.choice(len(options), p=w / w.sum())]
+        n3 = options[rng.choice(len(options), p=_probabilities(options, handover_weight))]
     parts = [3] * n3 + [2] * ((L - 3 * n3) // 2)
     rng.shuffle(parts)
     return parts
+
+
+def _probabilities(options: list[int], handover_weight: float) -> np.ndarray:
+    """Probability of each composition (by its number of 3-parts) under ``handover_weight``."""
+    w = np.array([float(handover_weight) ** k for k in options])
+    return w / w.sum()
 
 
 def handover_move_share(lengths: tuple[int, int], handover_weight: float = 1.0) -> float:
@@ -77,8 +84,7 @@ def handover_move_share(lengths: tuple[int, int], handover_weight: float = 1.0) 
     hand = moves = 0.0
     for L in range(lengths[0], lengths[1] + 1):
         options = _options(L)
-        w = np.array([float(handover_weight) ** k for k in options])
-        p = w / w.sum()
+        p = _probabilities(options, handover_weight)
         h = float(np.dot(p, options))
         m = float(np.dot(p, [k + (L - 3 * k) // 2 for k in options]))
         if L % 2 == 1:  # lone final pick: L // 2 two-action moves and the pick, no handover
@@ -89,6 +95,7 @@ def handover_move_share(lengths: tuple[int, int], handover_weight: float = 1.0) 
     return hand / moves
 
 
+@lru_cache(maxsize=None)
 def matched_handover_weight(lengths: tuple[int, int], reference: tuple[int, int]) -> float:
     """The ``handover_weight`` with which ``lengths`` has the share of handover moves that
     ``reference`` has with uniform compositions (bisection on the log weight, 60 steps)."""

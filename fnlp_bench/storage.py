@@ -944,16 +944,17 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     kind_parts, hand_parts, hmis_parts = [], [], []
     for shard in list_shards(d):
         files = shard_files(shard)
-        nl = _read_table(d / files["nlps"], cols)
-        mt = _read_table(d / files["mis"], ["variables", "certified"])
+        nl = _read_table(d / files["nlps"], cols + ["actions"])
+        mt = _read_table(d / files["mis"], ["nlp_id", "variables", "certified"])
         split_np = np.asarray(nl["split"].to_pylist(), dtype=object)
         mis_split_np = np.repeat(split_np, nl["n_mis"].to_numpy())
         keep_nlp = np.ones(len(split_np), bool) if keep is None else np.isin(split_np, list(keep))
         keep_mis = np.ones(len(mis_split_np), bool) if keep is None else np.isin(mis_split_np, list(keep))
         if not keep_nlp.any():
             continue
-        kinds, hmis = _shard_mis_kinds(d, files, nl["nlp_id"].to_pylist(), mt)
-        acts = _read_table(d / files["nlps"], ["actions"])["actions"].to_pylist()
+        kinds, hmis = _shard_mis_kinds(d / files["constraints"], nl["nlp_id"].to_pylist(), mt)
+        acts = nl["actions"].to_pylist()
+        nl = nl.drop_columns(["actions"])
         hand_parts.append(np.array([any(a.startswith("handover") for a in x) for x in acts], bool)[keep_nlp])
         hmis_parts.append(hmis[keep_nlp])
         kind_parts.append(kinds[keep_mis])
@@ -988,16 +989,15 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     return out
 
 
-def _shard_mis_kinds(d: Path, files: Mapping[str, str], nlp_ids: list[str], mis: pa.Table
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """(:func:`mis_kind` of every MIS of a shard, in file order; per NLP whether one is ``handover``)."""
-    con = _read_table(d / files["constraints"], ["nlp_id", "type", "subtype", "variables"])
+def _shard_mis_kinds(constraints: Path, nlp_ids: list[str], mis: pa.Table) -> tuple[np.ndarray, np.ndarray]:
+    """(:func:`mis_kind` of every MIS of a shard, in file order; per NLP whether one is ``handover``).
+    ``mis``: the shard's MIS table (``nlp_id``, ``variables``)."""
+    con = _read_table(constraints, ["nlp_id", "type", "subtype", "variables"])
+    con = con.filter(pc.equal(con["type"], "Kin"))  # only Kin rows decide the kind
     by_nlp: dict[str, list] = {}
-    for i, t, sub, vs in zip(con["nlp_id"].to_pylist(), con["type"].to_pylist(), con["subtype"].to_pylist(),
-                             con["variables"].to_pylist()):
-        if t == "Kin":
-            by_nlp.setdefault(i, []).append((t, sub, vs))
-    mis_ids = _read_table(d / files["mis"], ["nlp_id"])["nlp_id"].to_pylist()
+    for i, sub, vs in zip(con["nlp_id"].to_pylist(), con["subtype"].to_pylist(), con["variables"].to_pylist()):
+        by_nlp.setdefault(i, []).append(("Kin", sub, vs))
+    mis_ids = mis["nlp_id"].to_pylist()
     kinds = np.array([mis_kind(set(vs), by_nlp.get(i, ())) for i, vs in zip(mis_ids, mis["variables"].to_pylist())],
                      dtype=object)
     with_h = {i for i, k in zip(mis_ids, kinds) if k == "handover"}

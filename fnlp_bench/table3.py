@@ -113,9 +113,9 @@ def _run_one(nlp, method: str, scores: np.ndarray | None, start, seed: int, rest
 
 def model_checksum(run_dir: Path | str) -> str:
     """sha256 of a run's ``model.pt``: which trained GNN a Table III was computed with."""
-    import hashlib
+    from .storage import sha256_file
 
-    return hashlib.sha256((Path(run_dir) / "model.pt").read_bytes()).hexdigest()
+    return sha256_file(Path(run_dir) / "model.pt")
 
 
 def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
