@@ -16,7 +16,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "fnlp_bench"
 #: pipeline order; a module may import from its own stage and earlier ones
-STAGES = ("errors", "core", "nlp", "solve", "conflicts", "data", "learn", "bench", "cli")
+STAGES = ("errors", "core", "nlp", "solve", "conflicts", "data", "learn", "plan", "bench", "cli")
 #: third-party modules that may be imported inside a function (start-up time, optional extras, or
 #: only needed in worker processes)
 LAZY = {"torch", "pybullet", "pybullet_data", "pybullet_utils", "dask", "distributed", "matplotlib", "optuna",

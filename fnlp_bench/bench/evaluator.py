@@ -20,13 +20,18 @@ import torch
 
 from fnlp_bench.data import dataset_checksum, dataset_splits, get_preset, load_manifest, read_split
 from fnlp_bench.errors import UserError
-from fnlp_bench.learn import FNLPDataset, forward, load_model, load_source, split_train_val, to_device
+from fnlp_bench.learn import (
+    FNLPDataset, check_run_data, forward, load_model, load_source, split_train_val, to_device,
+)
 from fnlp_bench.nlp import VARIABLE_CLASSES
 
 __all__ = [
     "Evaluator", "predict", "evaluate_run", "predicted_components", "geometry_reliance", "PREDICTIONS_FORMAT",
-    "PREDICTIONS_COLUMNS", "dataset_preset", "validation_ids",
+    "PREDICTIONS_COLUMNS", "dataset_preset", "validation_ids", "bootstrap_interval", "PER_NLP_COUNTS",
 ]
+
+#: the Table I counts kept per NLP (``per_nlp`` of a split's metrics), for :func:`bootstrap_interval`
+PER_NLP_COUNTS = ("n_feasible", "correct_feasible", "n_infeasible", "correct_infeasible")
 
 #: the ``format`` tag of a predictions JSON file (and the Parquet file's schema metadata)
 PREDICTIONS_FORMAT = "fnlp-bench-predictions/1"
@@ -167,6 +172,8 @@ class Evaluator:
                 f"table1 {{{', '.join(m['table1'])}}}, table2 {{{', '.join(m['table2'])}}}; the ratios "
                 "(acc_*, found_over_total, minimal_over_found, no_mis_share*) are floats in [0, 1] or None where "
                 "their denominator is 0, the n_* / correct_* entries are the integer counts behind them; "
+                "per_nlp {" + ", ".join(PER_NLP_COUNTS) + "}: int lists, one entry per NLP (evaluate_split "
+                "adds nlp_id, the NLPs' ids in that order); "
                 "evaluate_split adds split (str), evaluate_run gives {split: this dict}")
 
     def check_dataset(self, data_dir: Path | str) -> None:
@@ -206,15 +213,21 @@ class Evaluator:
         }
 
     def evaluate(self, items: Iterable[Mapping]) -> dict:
-        """Metrics over NLPs given as dicts (see :attr:`expected_input_format`)."""
+        """Metrics over NLPs given as dicts (see :attr:`expected_input_format`); ``per_nlp`` holds
+        the Table I counts of each NLP in item order (:data:`PER_NLP_COUNTS`, for the bootstrap)."""
         tot: dict[str, int] = {}
+        per: dict[str, list[int]] = {k: [] for k in PER_NLP_COUNTS}
         n = 0
         for it in items:
             c = self.nlp_counts(it["y"], it["y_pred"], it["edges"], it.get("mis", []), bool(it.get("complete", True)))
             for k, v in c.items():
                 tot[k] = tot.get(k, 0) + v
+            for k in PER_NLP_COUNTS:
+                per[k].append(c[k])
             n += 1
-        return self._metrics(tot, n)
+        out = self._metrics(tot, n)
+        out["per_nlp"] = per
+        return out
 
     def _metrics(self, tot: Mapping[str, int], n: int) -> dict:
         g = lambda k: tot.get(k, 0)  # noqa: E731
@@ -261,6 +274,8 @@ class Evaluator:
             raise UserError(f"no prediction for {len(missing)} NLP(s) of split {name}, e.g. {missing[0]}; "
                             f"give one for every NLP scored")
 
+        scored = [nid for nid in ds.nlp_ids if nid in keep]
+
         def items():
             for k in range(len(ds)):
                 if ds.nlp_ids[k] not in keep:
@@ -272,8 +287,41 @@ class Evaluator:
 
         out = self.evaluate(items())
         ds.close()
+        out["per_nlp"]["nlp_id"] = scored
         out["split"] = name
         return out
+
+
+def bootstrap_interval(correct, total, n_resamples: int = 2000, level: float = 0.95,
+                       seed: int = 0) -> tuple[float, float] | None:
+    """Percentile bootstrap interval of a pooled accuracy ``Σ correct / Σ total``, resampling NLPs.
+
+    ``correct``, ``total``: per-NLP counts, shape ``(n_nlps,)`` (one run) or ``(n_seeds, n_nlps)``
+    (runs of several seeds on the same NLPs, in the same order).  Each of ``n_resamples`` resamples
+    draws ``n_nlps`` NLPs with replacement (one draw shared by all seeds), recomputes each seed's
+    accuracy and averages the seeds'; the interval is the ``(1 - level) / 2`` and ``(1 + level) / 2``
+    percentiles of those averages.  Resamples whose NLPs hold no variable of the class are left
+    out.  ``numpy.random.default_rng(seed)`` draws the resamples, so the interval is reproducible.
+    None when there are no NLPs or no variable of the class.
+    """
+    c = np.atleast_2d(np.asarray(correct, dtype=float))
+    t = np.atleast_2d(np.asarray(total, dtype=float))
+    if c.shape != t.shape:
+        raise ValueError(f"correct {c.shape} and total {t.shape} differ in shape")
+    n = c.shape[1]
+    if n == 0 or not t.sum():
+        return None
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, n, size=(n_resamples, n))
+    mult = np.bincount((idx + n * np.arange(n_resamples)[:, None]).ravel(),
+                       minlength=n_resamples * n).reshape(n_resamples, n).astype(float)
+    num, den = mult @ c.T, mult @ t.T  # (n_resamples, n_seeds)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        acc = np.where(den > 0, num / np.where(den > 0, den, 1), np.nan)
+    ok = ~np.isnan(acc).all(1)
+    pooled = np.nanmean(acc[ok], axis=1)
+    lo, hi = np.percentile(pooled, [50 * (1 - level), 50 * (1 + level)])
+    return float(lo), float(hi)
 
 
 @torch.no_grad()
@@ -323,7 +371,7 @@ def geometry_reliance(pred: Mapping[str, np.ndarray], pred_blind: Mapping[str, n
 
 
 def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
-                 threshold: float = 0.5, write: bool = False) -> dict:
+                 threshold: float = 0.5, write: bool = False, other_data: bool = False) -> dict:
     """``{split: Evaluator metrics}`` of a trained run (default: every split of the dataset).
 
     With ``write=True`` also saves them as ``<run_dir>/evaluation.json``, and the checksum of the
@@ -331,9 +379,16 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
     ``<run_dir>/evaluation.dataset`` (so a rerun of ``reproduce`` can tell a stale evaluation from
     a current one).  For the GNN each split also carries ``geometry_reliance``
     (:func:`geometry_reliance`).  The ``train`` split is
-    scored whole (train and validation parts together); the pseudo-split ``val`` scores only its
-    validation part (the held-out NLPs that early stopping used).
+    scored whole (train and validation parts together: a fit diagnostic); the pseudo-split ``val``
+    scores only its validation part (the held-out NLPs that early stopping used); ``test`` is the
+    held-out Train-distribution split, the tables' "Train" column where a preset has it.  Each
+    split's metrics carry ``per_nlp`` (Table I's counts per NLP, for the bootstrap interval).
+
+    A run is scored only on the dataset it was trained on (the checksum its ``metrics.json``
+    records), unless ``other_data`` (:func:`fnlp_bench.learn.check_run_data`).
     """
+    data_sha = dataset_checksum(data_dir)
+    check_run_data(run_dir, data_sha, other_data=other_data)
     model, config = load_model(run_dir)
     if config.threads:
         torch.set_num_threads(int(config.threads))
@@ -350,10 +405,10 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
         else:
             pred = predict(model, config, data_dir, s)
             out[s] = ev.evaluate_split(data_dir, s, pred)
-            if config.model == "gnn":
+            if config.model == "gnn":  # the rule and the MLPs have no z^0 geometry to hide
                 out[s]["geometry_reliance"] = geometry_reliance(
                     pred, predict(model, config, data_dir, s, transform=_without_geometry), threshold)
     if write:
         (Path(run_dir) / "evaluation.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
-        (Path(run_dir) / "evaluation.dataset").write_text(dataset_checksum(data_dir) + "\n")
+        (Path(run_dir) / "evaluation.dataset").write_text(data_sha + "\n")
     return out

@@ -23,7 +23,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from fnlp_bench.bench.evaluator import predict, predicted_components
-from fnlp_bench.bench.leaderboard import MODEL_TITLES, SPLIT_TITLES, aggregate, model_order, split_order
+from fnlp_bench.bench.leaderboard import (
+    MODEL_TITLES, SPLIT_TITLES, aggregate, model_order, split_order, split_title, table_splits,
+)
 from fnlp_bench.core import Scene
 from fnlp_bench.core.world import IMAGE_FORMATS, BulletWorld, axes_labels, image_format, write_image
 from fnlp_bench.data import dataset_splits, iter_records
@@ -74,7 +76,7 @@ def accuracy_figure(records_or_rows: Sequence[Mapping]):
         sha = max(counts, key=counts.get)
         rows = [r for r in rows if r["dataset_sha256"] == sha]
     models = model_order(r["model"] for r in rows)
-    splits = [s for s in split_order(r["split"] for r in rows) if s != "val"]
+    splits = table_splits(r["split"] for r in rows)  # the held-out test split is the Train column
     idx = {(r["model"], r["split"], r["metric"]): r for r in rows}
     seeds = {m: len({k for r in rows if r["model"] == m and r["split"] in splits for k in r["seeds"]})
              for m in models}
@@ -93,7 +95,7 @@ def accuracy_figure(records_or_rows: Sequence[Mapping]):
                    label=f"{MODEL_TITLES.get(m, m)} ({_seed_text(seeds[m])})")
         ax.axhline(TARGET_ACCURACY, color="0.15", ls="--", lw=1.0, zorder=3,
                    label=f"{TARGET_ACCURACY:g} % target")
-        ax.set_xticks(x, [SPLIT_TITLES.get(s, s) for s in splits])
+        ax.set_xticks(x, [split_title(s, splits) for s in splits])
         ax.set_xlim(-0.5, len(splits) - 0.5)
         ax.set_title(f"accuracy on {title}")
         ax.set_ylim(0, 105)
@@ -256,7 +258,7 @@ def render_scenes(data_dir: Path | str, out_dir: Path | str, splits: Sequence[st
 
 def draw_fig1(records: Sequence[Mapping], data_dir: Path, out: Path, fmt: str = "png") -> str | None:
     """Fig. 1 (``<out>/fnlp_graph.<fmt>``) for the first infeasible NLP (with a stored MIS) of the
-    first split that has one (train, blocks, robots, actions), with the first GNN run's predictions."""
+    first split that has one (test, train, blocks, robots, actions), with the first GNN run's predictions."""
     rec = None
     for split in split_order(dataset_splits(data_dir)):
         rec = next((r for r in iter_records(data_dir, split) if not r["feasible"] and len(r["mis"])), None)

@@ -8,8 +8,12 @@ predictions file are given explicitly.
 
 Aggregation (:func:`aggregate`): per (dataset checksum, model, split, metric) the mean and the
 sample standard deviation (``ddof=1``) over the runs' seeds; with a single seed ``std`` is None.
+Table I rows also carry a 95 % bootstrap interval over the split's NLPs, pooled over the seeds
+(:func:`fnlp_bench.bench.evaluator.bootstrap_interval`, from the records' per-NLP counts).
 The display names and orders of models and splits (shared by the tables and the figures) live
-here too.
+here too, and which splits a table shows (:func:`table_splits`: the held-out ``test`` split is
+the "Train" column; the ``train`` split, the data a model was fitted on, only where a dataset has
+no ``test``).
 """
 
 from __future__ import annotations
@@ -22,20 +26,44 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from fnlp_bench.data import SPLIT_TITLES as DATA_SPLIT_TITLES, SPLITS, dataset_checksum, load_manifest, sha256_file
+from fnlp_bench.bench.evaluator import PER_NLP_COUNTS, bootstrap_interval
+from fnlp_bench.data import SPLIT_TITLES as DATA_SPLIT_TITLES, dataset_checksum, load_manifest, sha256_file
 from fnlp_bench.errors import UserError
 
 __all__ = [
     "SPLIT_TITLES", "MODEL_TITLES", "TABLE_METRICS", "leaderboard_record", "record_name", "write_record",
-    "load_records", "aggregate", "model_order", "split_order", "check_model_name",
+    "load_records", "aggregate", "model_order", "split_order", "check_model_name", "table_splits", "split_title",
+    "TRAIN_FIT_TITLE", "CI_LEVEL", "CI_RESAMPLES",
 ]
 
 SPLIT_TITLES: dict[str, str] = {**DATA_SPLIT_TITLES, "val": "Val", "all": "All"}  # + validation part, average
-MODEL_TITLES: dict[str, str] = {"gnn": "GNN", "mlp": "MLP", "mlp-seq": "MLP-SEQ"}
+MODEL_TITLES: dict[str, str] = {"gnn": "GNN", "mlp": "MLP", "mlp-seq": "MLP-SEQ", "rule": "Rule"}
 TABLE_METRICS: dict[str, tuple[str, str]] = {
     "table1": ("acc_feasible", "acc_infeasible"),
     "table2": ("found_over_total", "minimal_over_found"),
 }
+#: the per-NLP counts (numerator, denominator) behind each Table I metric
+_CI_COUNTS = {"acc_feasible": ("correct_feasible", "n_feasible"),
+              "acc_infeasible": ("correct_infeasible", "n_infeasible")}
+CI_LEVEL, CI_RESAMPLES = 0.95, 2000  #: Table I's bootstrap interval: level and number of resamples
+#: the title of the ``train`` split's column where a dataset has no held-out ``test`` split
+TRAIN_FIT_TITLE = "Train (fit data)"
+#: split display order: the "Train" column (held-out ``test``, else ``train``) first, then the paper's order
+_DISPLAY = ("test", "train", "blocks", "robots", "actions", "val")
+
+
+def table_splits(splits: Iterable[str]) -> list[str]:
+    """The splits a table or figure shows, in display order: ``val`` never, ``train`` only where
+    there is no held-out ``test`` split (then ``test`` is the "Train" column)."""
+    have = set(splits)
+    return [s for s in split_order(have) if s != "val" and not (s == "train" and "test" in have)]
+
+
+def split_title(split: str, splits: Iterable[str]) -> str:
+    """A column title: :data:`SPLIT_TITLES`, but ``train`` beside no ``test`` is :data:`TRAIN_FIT_TITLE`."""
+    if split == "train" and "test" not in set(splits):
+        return TRAIN_FIT_TITLE
+    return SPLIT_TITLES.get(split, split)
 
 
 def _read_json(path: Path) -> dict:
@@ -100,6 +128,8 @@ def leaderboard_record(run_dir: Path | str | None, data_dir: Path | str, evaluat
     for s, ev in evaluation.items():
         splits[s] = {"n_nlps": ev.get("n_nlps"), "table1": dict(ev.get("table1", {})),
                      "table2": dict(ev.get("table2", {}))}
+        if "per_nlp" in ev:  # Table I's counts per NLP, for the bootstrap interval
+            splits[s]["per_nlp"] = {k: list(v) for k, v in ev["per_nlp"].items()}
         if "geometry_reliance" in ev:
             splits[s]["geometry_reliance"] = dict(ev["geometry_reliance"])
     rec = {
@@ -155,23 +185,39 @@ def model_order(models: Iterable[str]) -> list[str]:
 
 
 def split_order(splits: Iterable[str]) -> list[str]:
-    known = list(SPLITS) + ["val"]
+    known = list(_DISPLAY)
     return sorted(set(splits), key=lambda s: (known.index(s) if s in known else len(known), s))
 
 
+def _interval(per_nlp: Mapping[int, Mapping | None], seeds: Sequence[int], metric: str) -> list[float] | None:
+    """Table I's bootstrap interval of ``metric`` pooled over ``seeds`` (None where a seed's record has no
+    per-NLP counts, or the seeds scored different NLPs)."""
+    got = [per_nlp.get(k) for k in seeds]
+    if not seeds or any(g is None for g in got) or len({tuple(g.get("nlp_id", ())) for g in got}) != 1:
+        return None
+    num, den = _CI_COUNTS[metric]
+    ci = bootstrap_interval([g[num] for g in got], [g[den] for g in got], n_resamples=CI_RESAMPLES, level=CI_LEVEL)
+    return None if ci is None else [ci[0], ci[1]]
+
+
 def aggregate(records: Sequence[Mapping]) -> list[dict]:
-    """Rows ``{dataset, dataset_sha256, model, split, table, metric, mean, std, n, seeds, values}``.
+    """Rows ``{dataset, dataset_sha256, model, split, table, metric, mean, std, n, seeds, values, ci}``.
 
     Grouped by (dataset checksum, model, split, metric) over seeds (a repeated seed counts
     once, the last record wins); ``std`` uses ``ddof=1`` and is None for ``n=1``.  Metric
-    values that are None (empty denominators) are left out of the mean.
+    values that are None (empty denominators) are left out of the mean.  ``ci`` (Table I only,
+    else None): the :data:`CI_LEVEL` bootstrap interval ``[low, high]`` over the split's NLPs,
+    pooled over the seeds (:func:`~fnlp_bench.bench.evaluator.bootstrap_interval`; None for
+    records without per-NLP counts).
     """
     by: dict[tuple, dict[int, float | None]] = {}
+    per: dict[tuple, dict[int, Mapping | None]] = {}
     names: dict[str, str] = {}
     for r in records:
         sha = r["dataset"]["sha256"]
         names[sha] = _dataset_name(r["dataset"])
         for split, ev in r.get("splits", {}).items():
+            per.setdefault((sha, r["model"], split), {})[int(r["seed"])] = ev.get("per_nlp")
             for table, metrics in TABLE_METRICS.items():
                 for m in metrics:
                     by.setdefault((sha, r["model"], split, table, m), {})[int(r["seed"])] = ev.get(table, {}).get(m)
@@ -185,6 +231,7 @@ def aggregate(records: Sequence[Mapping]) -> list[dict]:
             "metric": metric, "mean": float(xs.mean()) if n else None,
             "std": float(xs.std(ddof=1)) if n > 1 else None, "n": n, "seeds": seeds,
             "values": [float(x) for x in xs],
+            "ci": _interval(per[(sha, model, split)], seeds, metric) if metric in _CI_COUNTS else None,
         })
     mo, so = model_order(r["model"] for r in rows), split_order(r["split"] for r in rows)
     tm = {m: i for t in TABLE_METRICS.values() for i, m in enumerate(t)}

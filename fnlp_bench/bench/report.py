@@ -4,6 +4,7 @@ Layout of a leaderboard directory (``reproduce`` writes ``leaderboard/<dataset>`
 
     runs/<model>-seed<k>-<dataset sha256[:8]>.json   one record per trained run (leaderboard.write_record)
     table3.json                                       optional, a fnlp_bench.bench.table3.run_table3 result
+    tamp.md / tamp.csv / tamp.json                    optional, the planner table (bench.tamp; linked)
     table1.md / table1.csv, table2.md / .csv, table3.md / .csv            (tables.build_tables)
     figures/accuracy.png, figures/scene_<split>.png, figures/fig4_scenes.png,
     figures/fnlp_graph.png                            (figures, via report; .pdf / .svg with fmt)
@@ -34,6 +35,8 @@ def report(leaderboard_dir: Path | str = "leaderboard", data_dir: Path | str | N
     fmt = image_format("", fmt)
     lb = Path(leaderboard_dir)
     paths = build_tables(lb, lb)
+    if (lb / "tamp.json").is_file() and (lb / "tamp.md").is_file():  # the planner table (bench.tamp)
+        paths["tamp.md"] = str(lb / "tamp.md")
     records = load_records(lb)
     figs = lb / "figures"
     paths[f"accuracy.{fmt}"] = str(plot_accuracy(aggregate(records), figs / f"accuracy.{fmt}"))

@@ -1,4 +1,9 @@
-"""``fnlp-bench reproduce``: generate → train the three baselines over seeds → evaluate → Table III → report.
+"""``fnlp-bench reproduce``: generate → train every model of the registry over seeds → evaluate → Table III → report.
+
+The models are :data:`fnlp_bench.learn.MODEL_NAMES` (GNN, MLP, MLP-SEQ and the rule baseline, whose
+"training" chooses a one-sentence rule on the validation part).  Every run is scored once on every
+split; the tables show the held-out ``test`` split as their "Train" column (Table III runs on the
+splits the tables show: ``test`` instead of ``train`` where the preset has it).
 
 Every step skips work already done, so an interrupted run resumes where it stopped:
 
@@ -9,6 +14,10 @@ Every step skips work already done, so an interrupted run resumes where it stopp
 * Table III (conflict extraction race) runs with the first GNN seed unless
   ``<leaderboard>/table3.json`` exists and was computed on the same data (dataset checksum) with
   the same trained GNN (sha256 of its ``model.pt``);
+* with ``tamp=True`` (off by default; ``reproduce --tamp``) the planner table (paper §V-E,
+  :mod:`fnlp_bench.bench.tamp`) runs with the first GNN seed on :data:`TAMP_PROBLEMS` of the preset
+  family into ``<leaderboard>/tamp.{md,csv,json}`` unless its ``tamp.json`` exists for the same
+  problem set and trained GNN;
 * the report (tables and figures) is rebuilt from the leaderboard records.
 
 Progress goes to stderr (stdout stays the one JSON document the CLI prints): a stage line per
@@ -31,13 +40,18 @@ from pathlib import Path
 from tqdm import tqdm
 
 from fnlp_bench.bench.evaluator import evaluate_run
-from fnlp_bench.bench.leaderboard import leaderboard_record, write_record
+from fnlp_bench.bench.leaderboard import leaderboard_record, table_splits, write_record
 from fnlp_bench.bench.report import report
 from fnlp_bench.bench.table3 import model_checksum, run_table3, write_table3
+from fnlp_bench.bench.tamp import run_tamp, write_tamp
 from fnlp_bench.data import dataset_checksum, generate, get_preset
-from fnlp_bench.learn import MODEL_NAMES, default_config, train
+from fnlp_bench.errors import UserError
+from fnlp_bench.learn import MODEL_NAMES, default_config, run_data, train
 
-__all__ = ["reproduce", "PLAN", "format_duration", "format_eta"]
+__all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"]
+
+#: planning problem set of the planner table (``tamp=True``) per preset family
+TAMP_PROBLEMS = {"tiny": "tamp-mini-v1", "quick": "tamp-v1", "paper": "tamp-v1"}
 
 #: seeds and Table-III sizes per preset family
 PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},
@@ -91,9 +105,17 @@ def _shard_bar(enabled: bool, desc: str):
         bar.close()
 
 
+def _trained_on(run: Path) -> str | None:
+    """The dataset checksum ``run`` records (None: none, or an unreadable record)."""
+    try:
+        return run_data(run)["data_checksum"]
+    except UserError:
+        return None
+
+
 def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds: int | None = None,
               leaderboard: Path | None = None, table3_n: int | None = None, limit: int | None = None,
-              progress: bool = True) -> dict:
+              progress: bool = True, tamp: bool = False) -> dict:
     """Run (or resume) the whole pipeline of a preset under ``root``.
 
     ``limit`` runs it on the first ``limit`` NLPs of each split (``generate --limit``): folders are
@@ -119,20 +141,23 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     data_sha = dataset_checksum(data)  # evaluations of other data are redone
     _log("[2/4] training and evaluating " + ", ".join(MODEL_NAMES) + f" over {n_seeds} seeds")
     jobs = [(model, s) for model in MODEL_NAMES for s in range(n_seeds)]
-    to_train = [(m, s) for m, s in jobs if not (runs / f"{m}-seed{s}" / "model.pt").exists()]
+    # a run is done when trained on this data (a run of other data, or of none recorded, is retrained)
+    done = {(m, s): (runs / f"{m}-seed{s}" / "model.pt").exists()
+            and _trained_on(runs / f"{m}-seed{s}") == data_sha for m, s in jobs}
+    to_train = [j for j in jobs if not done[j]]
     if len(to_train) < len(jobs):
         _log(f"  {len(jobs) - len(to_train)} of {len(jobs)} runs already trained, skipped")
     walls: dict[str, list[float]] = {}
     for model, s in jobs:
         run = runs / f"{model}-seed{s}"
         t0 = time.perf_counter()
-        trained = not (run / "model.pt").exists()
+        trained = not done[(model, s)]
         if trained:
             n = to_train.index((model, s)) + 1
             eta = _eta([m for m, _ in to_train[n - 1:]], walls) if progress else None
             _log(f"  train {model} seed {s}" + (f" ({n}/{len(to_train)}, {format_eta(eta)})" if progress else ""))
             train(default_config(model, seed=s, epochs=plan["epochs"]), data,
-                  run, progress=False)
+                  run, progress=False, overwrite=True)
         ev_file, ev_sha = run / "evaluation.json", run / "evaluation.dataset"
         if ev_file.exists() and ev_sha.exists() and ev_sha.read_text().strip() == data_sha:
             ev = json.loads(ev_file.read_text())
@@ -154,8 +179,21 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
         n = table3_n or plan["table3"]
         _log(f"[3/4] Table III on {n} infeasible NLPs per split")
         with contextlib.redirect_stdout(sys.stderr):  # its per-NLP progress lines print to stdout
-            res = run_table3(runs / "gnn-seed0", data, list(preset.splits), n, progress=progress)
+            res = run_table3(runs / "gnn-seed0", data, table_splits(preset.splits), n, progress=progress)
         write_table3(res, t3)
+
+    if tamp:
+        tj, problems = board / "tamp.json", TAMP_PROBLEMS[family]
+        done_t = json.loads(tj.read_text()) if tj.exists() else {}
+        gnn_sha = model_checksum(runs / "gnn-seed0")
+        if done_t.get("problems") == problems and done_t.get("gnn_model_sha256") == gnn_sha:
+            _log("[3/4] planner table: done, skipped")
+        else:
+            _log(f"[3/4] planner table on {problems}")
+            res = run_tamp(runs / "gnn-seed0", problems, ("gnn+e", "gnn+g1", "expert", "general2"),
+                           progress=_log if progress else None)
+            res["gnn_model_sha256"] = gnn_sha
+            write_tamp(res, board.parent, board.name)
 
     _log("[4/4] report")
     out = report(board, data)

@@ -32,7 +32,7 @@ from fnlp_bench.bench.evaluator import predict
 from fnlp_bench.conflicts import (CachedOracle, DeletionFilter, Expert, ModelGuided, QuickXplain, SyntheticOracle,
                                   enumerate_mis, extract, graph_components, label_nlp, random_mis_system)
 from fnlp_bench.core import instance
-from fnlp_bench.data import SPLITS, generate, get_preset
+from fnlp_bench.data import PROGRESS_DIR, SPLITS, generate, get_preset
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import load_model
 from fnlp_bench.nlp import FactoredNLP, build_nlp
@@ -142,7 +142,7 @@ def bench_generate(preset: str = "paper", limit: int = 32, workers: int = 2, see
     the solver-call counts of a 2432-NLP prefix).
     """
     p = get_preset(preset)
-    splits = list(splits or SPLITS)
+    splits = list(splits or p.splits)  # a preset made before the test split has four
     tmp = None
     if out is None:
         tmp = Path(tempfile.mkdtemp(prefix="fnlp-bench-gen-"))
@@ -158,7 +158,7 @@ def bench_generate(preset: str = "paper", limit: int = 32, workers: int = 2, see
         per_split, core_total = {}, 0.0
         for s in splits:
             n, core = 0, 0.0
-            for marker in sorted((folder / "shards").glob(f"{s}-*.done.json")):
+            for marker in sorted((folder / PROGRESS_DIR).glob(f"{s}-*.done.json")):
                 info = json.loads(marker.read_text())
                 n += int(info["indices"][1]) - int(info["indices"][0])
                 core += float(info["wall_s"])

@@ -8,8 +8,10 @@ from typing import List, Optional
 
 import typer
 
-from fnlp_bench.cli.common import DATA_OPT, DEFAULT_LEADERBOARD, WORKERS_OPT, check_data, emit
-from fnlp_bench.data import SPLITS, get_preset
+from fnlp_bench.cli.common import (
+    DATA_OPT, DEFAULT_LEADERBOARD, WORKERS_OPT, check_data, check_out_dir, check_out_file, emit,
+)
+from fnlp_bench.data import dataset_splits, get_preset
 from fnlp_bench.errors import UserError
 
 #: the ``bench`` command group
@@ -18,7 +20,7 @@ bench_app = typer.Typer(add_completion=False, no_args_is_help=True, help="Speed 
 
 @bench_app.command("solve")
 def bench_solve(n: int = typer.Option(50, "--n", min=1, help="Random Train-size instances."),
-                seed: int = typer.Option(0),
+                seed: int = typer.Option(0, min=0),
                 trust: bool = typer.Option(True, help="Re-solve infeasible verdicts with 10x restarts, fresh seeds.")
                 ) -> None:
     """Median / p90 verdict times at Train size (full NLPs and small subgraphs), trust of infeasible verdicts."""
@@ -29,7 +31,7 @@ def bench_solve(n: int = typer.Option(50, "--n", min=1, help="Random Train-size 
 
 @bench_app.command("extract")
 def bench_extract(n: int = typer.Option(50, "--n", min=1, help="Random infeasible Train-size instances."),
-                  seed: int = typer.Option(0), max_mis: int = typer.Option(10, min=1)) -> None:
+                  seed: int = typer.Option(0, min=0), max_mis: int = typer.Option(10, min=1)) -> None:
     """Conflict-extraction cost: calls and times of deletion / QuickXplain / expert, labelling time."""
     from fnlp_bench.bench import bench_extract as run  # lazy: the benchmark package imports torch
 
@@ -39,7 +41,7 @@ def bench_extract(n: int = typer.Option(50, "--n", min=1, help="Random infeasibl
 @bench_app.command("cache")
 def bench_cache(n: int = typer.Option(1000, "--n", min=2, help="Ground-set size."),
                 systems: int = typer.Option(5, min=1, help="Random systems per algorithm and MIS size."),
-                seed: int = typer.Option(0)) -> None:
+                seed: int = typer.Option(0, min=0)) -> None:
     """CachedOracle bookkeeping per verdict (us), with a trivial oracle: median / mean per algorithm."""
     from fnlp_bench.bench import bench_cache as run  # lazy: the benchmark package imports torch
 
@@ -50,13 +52,14 @@ def bench_cache(n: int = typer.Option(1000, "--n", min=2, help="Ground-set size.
 def bench_generate(preset: str = typer.Option("paper", help="Dataset preset (tiny | quick | paper or a versioned name)."),
                    limit: int = typer.Option(32, "--limit", min=1, help="First N NLPs of each split (whole shards)."),
                    workers: int = typer.Option(2, min=1, help="Worker processes."),
-                   split: str = typer.Option("all", help="train | blocks | robots | actions | all"),
-                   seed: int = typer.Option(0), out: Path = typer.Option(None, help="Keep the data here (an empty "
+                   split: str = typer.Option("all", help="a split of the preset (train | test | blocks | robots | actions) or all"),
+                   seed: int = typer.Option(0, min=0), out: Path = typer.Option(None, help="Keep the data here (an empty "
                                                                                    "or new folder); default: a temporary folder")) -> None:
     """Generation throughput (core-s per NLP, NLPs per core-minute) on a preset's first NLPs; projected wall time."""
     from fnlp_bench.bench import bench_generate as run  # lazy: the benchmark package imports torch
 
-    splits = list(SPLITS) if split == "all" else [split]
+    splits = None if split == "all" else [split]  # None: the preset's own splits
+    check_out_dir(out, "--out")
     emit(run(preset=preset, limit=limit, workers=workers, seed=seed, splits=splits, out=out))
 
 
@@ -84,6 +87,7 @@ def predict(run: Path = typer.Option(..., "--run", help="Run folder written by f
 
     if not (run / "model.pt").exists():
         raise UserError(f"{run}: no model.pt; train first with 'fnlp-bench train --out {run}'")
+    check_out_file(out, "--out")
     check_data(data)
     preds = predict_run(run, data, split or None)
     path = write_predictions(preds, data, out)
@@ -144,11 +148,13 @@ def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
                                       "subgraphs' witnesses and repairs a refuted one (timed).")) -> None:
     """Table III: NLP solves and time to find one conflict, per method, normalised by GNN+g1."""
     from fnlp_bench.bench import run_table3, write_table3  # lazy: torch
+    from fnlp_bench.bench.leaderboard import table_splits  # lazy: the benchmark package imports torch
 
     if not (run / "model.pt").exists():
         raise UserError(f"{run}: no model.pt; train a GNN first with 'fnlp-bench train --model gnn --out {run}'")
+    check_out_file(out, "--out")
     check_data(data)
-    res = run_table3(run, data, list(SPLITS), n, guard=guard)
+    res = run_table3(run, data, table_splits(dataset_splits(data)), n, guard=guard)
     write_table3(res, out)
     emit({"out": str(out), "table3": res["table3"]})
 
@@ -161,14 +167,17 @@ def reproduce(preset: str = typer.Option("quick", help="tiny | quick | paper"),
               limit: Optional[int] = typer.Option(None, min=1, help="Only the first N NLPs of each split (see "
                                                   "generate --limit); folders get the suffix -first<N>."),
               progress: bool = typer.Option(True, help="Progress on stderr: the generation's bar, trainings "
-                                            "n/N with an ETA, Table III per NLP.")
+                                            "n/N with an ETA, Table III per NLP."),
+              tamp: bool = typer.Option(False, "--tamp", help="Also the planner table (paper §V-E): "
+                                        "leaderboard/<preset>/tamp.{md,csv,json}.")
               ) -> None:
     """generate → train GNN, MLP, MLP-SEQ over seeds → evaluate → Table III → report (skips finished work)."""
     from fnlp_bench.bench import reproduce as run  # lazy: torch
 
     get_preset(preset)
+    check_out_dir(root, "--root")
     emit(run(preset, root=root, workers=workers, seeds=seeds, table3_n=table3_n, limit=limit,
-             progress=progress))
+             progress=progress, tamp=tamp))
 
 
 #: this module's top-level commands, in help order (the ``bench`` group: :data:`bench_app`)

@@ -9,7 +9,7 @@ from typing import Optional
 import typer
 from tqdm import tqdm
 
-from fnlp_bench.cli.common import QUICK, WORKERS_OPT, emit
+from fnlp_bench.cli.common import QUICK, WORKERS_OPT, check_out_dir, emit
 from fnlp_bench.data import (
     CONNECT_TIMEOUT_S, SPLITS, dataset_checksum, dataset_statistics, generate as generate_dataset, get_preset,
     load_manifest, validate as validate_dataset,
@@ -22,7 +22,7 @@ def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | qu
              out: Optional[Path] = typer.Option(None, "--out", help="Dataset folder (resumable); default "
                                                 f"data/<versioned preset name> (data/{QUICK} for quick), "
                                                 "where reproduce keeps it."),
-             seed: int = typer.Option(0, help="Root seed of the dataset."),
+             seed: int = typer.Option(0, min=0, help="Root seed of the dataset."),
              workers: int = WORKERS_OPT,
              scheduler: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://HOST:8786), or "
                                                      "'local' for a LocalCluster; see docs/cluster.md."),
@@ -39,6 +39,7 @@ def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | qu
     for s in splits:
         if s not in SPLITS:
             raise UserError(f"unknown split {s!r}; use one of {', '.join(SPLITS)} or 'all'")
+    check_out_dir(out, "--out")
     bar = cb = None
     if progress:
         bar = tqdm(total=None, unit="shard", desc=f"{p.name}", file=sys.stderr)

@@ -13,7 +13,7 @@ from typing import Optional, Sequence
 
 import typer
 
-from fnlp_bench.cli.common import DATA_OPT, check_data, emit
+from fnlp_bench.cli.common import DATA_OPT, check_data, check_out_dir, emit
 from fnlp_bench.errors import UserError, suggest
 
 _DEFAULT = " Default: the model's (fnlp_bench.learn.default_config)."
@@ -48,7 +48,7 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq.  
                                                 "here override its values, the model's defaults fill in the "
                                                 "rest."),
           out: Path = typer.Option(None, "--out", help="Run folder (default runs/<model>-seed<seed>)."),
-          seed: Optional[int] = typer.Option(None, help="Seed of torch, numpy and the data order." + _DEFAULT),
+          seed: Optional[int] = typer.Option(None, min=0, help="Seed of torch, numpy and the data order." + _DEFAULT),
           epochs: Optional[int] = typer.Option(None, min=1, help="Most epochs." + _DEFAULT),
           hidden: Optional[int] = typer.Option(None, min=4, help="Width of the hidden layers." + _DEFAULT),
           rounds: Optional[int] = typer.Option(None, min=1, help="Message-passing rounds (GNN)." + _DEFAULT),
@@ -72,8 +72,13 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq.  
                                                   "argument in the frame of every other one) | invariant "
                                                   "(relative, with z^0's planar positions and yaws hidden).  "
                                                   "Default: relative for gnn, absolute otherwise."),
+          overwrite: bool = typer.Option(False, "--overwrite", help="Train into a non-empty run folder --out "
+                                         "after deleting all of its content (evaluations included)."),
           progress: bool = typer.Option(True)) -> None:
-    """Train a model on the dataset's train split (early stopping on its validation part)."""
+    """Train a model on the dataset's train split (early stopping on its validation part).
+
+    --out must be a new or empty folder (or a run folder, with --overwrite); the run records the
+    dataset's checksum, and evaluate scores it only on that dataset unless --other-data."""
     from fnlp_bench.learn import MODEL_NAMES, TrainConfig, default_config, train as run  # lazy: torch
 
     start = read_config(config) if config is not None else {}
@@ -86,21 +91,25 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq.  
     over = {**start, **{k: v for k, v in given.items() if v is not None}}
     cfg = default_config(model, **{k: v for k, v in over.items() if k != "model"})
     out = out or Path("runs") / f"{model}-seed{cfg.seed}"
+    check_out_dir(out, "--out")
     check_data(data)
-    res = run(cfg, data, out, progress=progress)
+    res = run(cfg, data, out, progress=progress, overwrite=overwrite)
     emit({k: v for k, v in res.items() if k != "history"})
 
 
 def evaluate(run: Path = typer.Option(..., "--run", help="Run folder written by fnlp-bench train."),
              data: Path = DATA_OPT,
-             threshold: float = typer.Option(0.5, min=0.0, max=1.0)) -> None:
+             threshold: float = typer.Option(0.5, min=0.0, max=1.0),
+             other_data: bool = typer.Option(False, "--other-data", help="Score the run on a dataset other "
+                                             "than the one it was trained on (its checksum goes to "
+                                             "<run>/evaluation.dataset).")) -> None:
     """Tables I and II metrics of a trained run on every split (writes <run>/evaluation.json)."""
     if not (run / "model.pt").exists():
         raise UserError(f"{run}: no model.pt; train first with 'fnlp-bench train --out {run}'")
     check_data(data)
     from fnlp_bench.bench import evaluate_run  # lazy: torch
 
-    emit(evaluate_run(run, data, threshold=threshold, write=True))
+    emit(evaluate_run(run, data, threshold=threshold, write=True, other_data=other_data))
 
 
 def tune(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
@@ -138,6 +147,7 @@ def tune(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
     from fnlp_bench.learn import MODEL_NAMES, tune as run  # lazy: torch (and Optuna when it runs)
 
     check_model(model, MODEL_NAMES)
+    check_out_dir(out, "--out")
     check_data(data)
     emit(run(model, data, trials, storage=storage, study_name=study, out_dir=out, progress=progress, seed=seed,
              epochs=epochs, timeout=timeout, prune=prune))

@@ -10,15 +10,19 @@ from typing import Optional
 import typer
 
 from fnlp_bench.cli.common import (
-    ACTIONS_OPT, BLOCKS_OPT, LEN_OPT, OBST_OPT, ROBOTS_OPT, SCENE_OPT, SEED_OPT, atomic_write, emit, instance,
+    ACTIONS_OPT, BLOCKS_OPT, LEN_OPT, OBST_OPT, ROBOTS_OPT, SCENE_OPT, SEED_OPT, atomic_write, check_out_file, emit,
+    instance, read_scene,
 )
-from fnlp_bench.core import Scene, format_actions
+from fnlp_bench.core import format_actions
 from fnlp_bench.data import commit, temp_path
+from fnlp_bench.data.io import cleanup
 from fnlp_bench.errors import UserError, suggest
 from fnlp_bench.nlp import build_nlp
 
 #: ``extract --method`` choices
 EXTRACT_METHODS = ("deletion", "quickxplain", "expert", "oracle", "enumerate")
+#: exit code of ``solve`` when its feasible witness fails the PyBullet check (docs/scene.md "Exit codes")
+WITNESS_CHECK_EXIT = 3
 
 
 def solve(scene: Optional[Path] = SCENE_OPT, actions: Optional[Path] = ACTIONS_OPT, robots: int = ROBOTS_OPT,
@@ -26,9 +30,13 @@ def solve(scene: Optional[Path] = SCENE_OPT, actions: Optional[Path] = ACTIONS_O
           restarts: int = typer.Option(3, min=1, help="SLSQP restarts before declaring infeasible."),
           check: bool = typer.Option(True, help="Check a feasible witness in PyBullet."),
           witness_out: Optional[Path] = typer.Option(None, help="Write the witness (JSON) here.")) -> None:
-    """Solve the Factored-NLP of a scene and an action sequence; print a JSON summary."""
+    """Solve the Factored-NLP of a scene and an action sequence; print a JSON summary.
+
+    Exit code 3 when the solver's feasible witness fails the PyBullet check (the summary is still printed).
+    """
     from fnlp_bench.solve import check_witness, solve as solve_nlp  # lazy: scipy and PyBullet (start-up time)
 
+    check_out_file(witness_out, "--witness-out")
     sc, acts = instance(scene, actions, robots, blocks, obstacles, actions_len, seed)
     t0 = time.perf_counter()
     nlp = build_nlp(sc, acts)
@@ -44,6 +52,11 @@ def solve(scene: Optional[Path] = SCENE_OPT, actions: Optional[Path] = ACTIONS_O
     if witness_out is not None and res.witness is not None:
         atomic_write(witness_out, json.dumps({k: v.tolist() for k, v in res.witness.items()}, indent=1))
     emit(out)
+    if out["pybullet_check"] is not None and not out["pybullet_check"]["ok"]:
+        failed = (out["pybullet_check"]["failures"] or ["?"])[0]
+        typer.echo(f"error: the solver's witness fails the PyBullet check ({failed}); the feasible verdict is not "
+                   f"confirmed (exit code {WITNESS_CHECK_EXIT}, docs/scene.md 'Exit codes')", err=True)
+        raise typer.Exit(WITNESS_CHECK_EXIT)
 
 
 def scene(out: Path = typer.Option(..., "--out", help="Where to write the scene JSON."), robots: int = ROBOTS_OPT,
@@ -51,6 +64,8 @@ def scene(out: Path = typer.Option(..., "--out", help="Where to write the scene 
           actions_out: Optional[Path] = typer.Option(None, help="Also write a random action sequence here."),
           actions_len: int = LEN_OPT) -> None:
     """Write a seeded random scene (and optionally a random valid action sequence)."""
+    check_out_file(out, "--out")
+    check_out_file(actions_out, "--actions-out")
     sc, acts = instance(None, None, robots, blocks, obstacles, actions_len, seed)
     atomic_write(out, sc.to_json())
     if actions_out is not None:
@@ -83,11 +98,12 @@ def render(out: Path = typer.Option(..., "--out", help="Image file to write (.pn
         raise UserError(f"--out {out}: expected a .png, .pdf or .svg file name")
     if fmt is not None and image_format(out, fmt) != suffix:
         raise UserError(f"--out {out} does not match --format {fmt}; name the file .{fmt.lower()}")
+    check_out_file(out, "--out")
     if scene is not None and actions is None:
         if keyframe is not None:
             raise UserError(f"--keyframe {keyframe} needs the action sequence: add --actions FILE "
                             "(or leave out --keyframe to render the start)")
-        sc, acts = Scene.load(str(scene)), []
+        sc, acts = read_scene(scene), []
     else:
         sc, acts = instance(scene, actions, robots, blocks, obstacles, actions_len, seed)
     info: dict = {"out": str(out)}
@@ -105,8 +121,11 @@ def render(out: Path = typer.Option(..., "--out", help="Image file to write (.pn
             info["action"] = str(acts[keyframe - 1]) if keyframe else "start"
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp = temp_path(out)
-        world.render(str(tmp), width=width, height=height, labels=labels, fmt=suffix)
-        commit([(tmp, out)])
+        try:
+            world.render(str(tmp), width=width, height=height, labels=labels, fmt=suffix)
+            commit([(tmp, out)])
+        finally:
+            cleanup([tmp])  # no partial image left by a failed render
     emit(info)
 
 
@@ -128,7 +147,7 @@ def extract(scene: Optional[Path] = SCENE_OPT, actions: Optional[Path] = ACTIONS
 
 def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
          n: int = typer.Option(8, min=1, help="Random Train-size instances to solve."),
-         seed: int = typer.Option(0)) -> None:
+         seed: int = typer.Option(0, min=0)) -> None:
     """End-to-end quick run: random scenes → sequences → NLPs → solve → PyBullet check → conflicts → render."""
     from fnlp_bench.bench import demo as run  # lazy: the benchmark package imports torch
 

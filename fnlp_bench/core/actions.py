@@ -2,9 +2,15 @@
 
 Text form, one action per line::
 
-    pick r0 b1            # robot r0 picks object b1
+    pick r0 b1            # robot r0 picks object b1 (top grasp)
+    pick r0 b1 side       # ... with a side grasp
     place r0 b1 pad0      # robot r0 places b1 on support pad0 (a table, pad or object)
     handover r0 r1 b1     # robot r0 hands b1 to robot r1 (order: from_robot to_robot obj)
+    handover r0 r1 b1 flip  # ... r1 takes it with the pi-rotated top grasp
+
+An optional last token of ``pick`` and ``handover`` names the grasp mode of the robot that takes
+the object (:data:`GRASP_MODES`: ``top``, the default and written as nothing, ``flip``, ``side``,
+``side-flip``; see ``docs/formulation.md`` §1, §3.3).  The giver of a handover keeps its grasp.
 
 A :class:`SymbolicState` records, for every object, its parent entity (a table, the robot
 holding it, or the object it rests on) and, for every robot, the object it holds.  Keyframe
@@ -17,11 +23,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable
 
+from fnlp_bench.core.geometry import DEFAULT_GRASP, GRASP_MODES
+from fnlp_bench.core.limits import check_sequence_length
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError, suggest
 
 __all__ = [
     "ACTION_KINDS",
+    "GRASP_MODES",
+    "DEFAULT_GRASP",
     "Action",
     "InvalidAction",
     "SymbolicState",
@@ -40,9 +50,9 @@ __all__ = [
 #: Verb -> number of name arguments in the text form.
 ACTION_KINDS: dict[str, int] = {"pick": 2, "place": 3, "handover": 3}
 _USAGE = {
-    "pick": "pick ROBOT OBJECT",
+    "pick": "pick ROBOT OBJECT [GRASP]",
     "place": "place ROBOT OBJECT SUPPORT",
-    "handover": "handover FROM_ROBOT TO_ROBOT OBJECT",
+    "handover": "handover FROM_ROBOT TO_ROBOT OBJECT [GRASP]",
 }
 
 
@@ -52,28 +62,35 @@ class Action:
 
     ``robot`` is the acting robot (for a handover: the giving robot); ``target`` is the
     support for ``place`` (table/pad or object name) and the receiving robot for
-    ``handover``; it is ``None`` for ``pick``.
+    ``handover``; it is ``None`` for ``pick``.  ``grasp``: the grasp mode of the robot that takes
+    the object (``pick``, the receiver of a ``handover``; :data:`GRASP_MODES`); ``top`` for ``place``.
     """
 
     kind: str
     robot: str
     obj: str
     target: str | None = None
+    grasp: str = DEFAULT_GRASP
 
     def __post_init__(self) -> None:
         if self.kind not in ACTION_KINDS:
             raise UserError(f"unknown action kind {self.kind!r}{suggest(str(self.kind), ACTION_KINDS)}")
+        if self.grasp not in GRASP_MODES:
+            raise UserError(f"unknown grasp mode {self.grasp!r}{suggest(str(self.grasp), GRASP_MODES)}")
+        if self.kind == "place" and self.grasp != DEFAULT_GRASP:
+            raise UserError(f"place takes no grasp mode (got {self.grasp!r}); use '{_USAGE['place']}'")
         if self.kind == "pick" and self.target is not None:
             raise UserError(f"pick takes no target (got target={self.target!r}); use '{_USAGE['pick']}'")
         if self.kind != "pick" and not self.target:
             raise UserError(f"{self.kind} needs a target; use '{_USAGE[self.kind]}'")
 
     def __str__(self) -> str:
+        mode = "" if self.grasp == DEFAULT_GRASP else f" {self.grasp}"
         if self.kind == "pick":
-            return f"pick {self.robot} {self.obj}"
+            return f"pick {self.robot} {self.obj}{mode}"
         if self.kind == "place":
             return f"place {self.robot} {self.obj} {self.target}"
-        return f"handover {self.robot} {self.target} {self.obj}"
+        return f"handover {self.robot} {self.target} {self.obj}{mode}"
 
     @property
     def robots(self) -> tuple[str, ...]:
@@ -127,7 +144,7 @@ def check_action_names(action: Action, scene: Scene) -> None:
 
 
 def parse_action(text: str, scene: Scene | None = None) -> Action:
-    """Parse ``"pick r0 b1"`` / ``"place r0 b1 pad0"`` / ``"handover r0 r1 b1"``.
+    """Parse ``"pick r0 b1 [GRASP]"`` / ``"place r0 b1 pad0"`` / ``"handover r0 r1 b1 [GRASP]"``.
 
     With ``scene`` the names are checked (UserError with a did-you-mean suggestion).
     Text after ``#`` is ignored.
@@ -138,16 +155,23 @@ def parse_action(text: str, scene: Scene | None = None) -> Action:
     verb, args = tokens[0].lower(), tokens[1:]
     if verb not in ACTION_KINDS:
         raise UserError(f"unknown action {tokens[0]!r}{suggest(verb, ACTION_KINDS)} (verbs: pick, place, handover)")
+    mode = DEFAULT_GRASP
+    if verb != "place" and len(args) == ACTION_KINDS[verb] + 1:
+        mode = args[-1].lower()
+        args = args[:-1]
+        if mode not in GRASP_MODES:
+            raise UserError(f"'{' '.join(tokens)}': unknown grasp mode {mode!r}{suggest(mode, GRASP_MODES)};"
+                            f" use '{_USAGE[verb]}'")
     if len(args) != ACTION_KINDS[verb]:
         raise UserError(
             f"'{' '.join(tokens)}': {verb} takes {ACTION_KINDS[verb]} names, got {len(args)}; use '{_USAGE[verb]}'"
         )
     if verb == "pick":
-        action = Action("pick", args[0], args[1])
+        action = Action("pick", args[0], args[1], grasp=mode)
     elif verb == "place":
         action = Action("place", args[0], args[1], args[2])
     else:
-        action = Action("handover", args[0], args[2], args[1])
+        action = Action("handover", args[0], args[2], args[1], grasp=mode)
     if scene is not None:
         try:
             check_action_names(action, scene)
@@ -159,8 +183,10 @@ def parse_action(text: str, scene: Scene | None = None) -> Action:
 def parse_actions(text: str, scene: Scene | None = None) -> list[Action]:
     """Parse one action per line; blank lines and ``#`` comments are ignored.
 
-    Errors are prefixed with ``line N:`` (1-based line number in ``text``).
+    Errors are prefixed with ``line N:`` (1-based line number in ``text``).  At most
+    :data:`~fnlp_bench.core.limits.MAX_ACTIONS` actions (counted before parsing).
     """
+    check_sequence_length(sum(1 for line in text.splitlines() if line.split("#", 1)[0].strip()))
     out: list[Action] = []
     for n, line in enumerate(text.splitlines(), start=1):
         if not line.split("#", 1)[0].strip():

@@ -96,41 +96,82 @@ def pose_residual(p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 _FLIP = np.array([1.0, -1.0, -1.0])
 
+#: The grasp modes (``docs/formulation.md`` §1, §3.3): mode -> (frame family, centre of the relative yaw).
+#: ``top``: gripper pointing down (today's grasp, the default); ``flip``: the same, turned by pi about
+#: the vertical (relative yaw near -pi/2; it matters because joint 7 spans < 2 pi); ``side``: gripper
+#: horizontal, fingers closing across the object's x faces at its +y end (approach along the
+#: object's -y axis, grasp x axis pointing up); ``side-flip``: the same at the object's -y end.
+GRASP_MODES: dict[str, tuple[str, float]] = {
+    "top": ("top", 0.5 * np.pi), "flip": ("top", -0.5 * np.pi),
+    "side": ("side", 0.5 * np.pi), "side-flip": ("side", -0.5 * np.pi),
+}
+DEFAULT_GRASP = "top"
+#: Per frame family, the fixed rotation ``C`` of ``M = R_G C`` as a signed permutation of the
+#: grasp frame's columns: ``M[:, i] = sign[i] * R_G[:, perm[i]]``.  ``top``: ``C = R_flip =
+#: diag(1, -1, -1)``; ``side``: ``M = [z_G, -y_G, x_G]`` (M's x along the approach axis, z along the
+#: grasp x axis, which points up: with it down, the Panda's wrist offset puts link 6 below the hand).
+_GRASP_FRAMES: dict[str, tuple[tuple[int, int, int], np.ndarray]] = {
+    "top": ((0, 1, 2), _FLIP),
+    "side": ((2, 1, 0), np.array([1.0, -1.0, 1.0])),
+}
 
-def _gripper_pose(p: np.ndarray, R: np.ndarray, rel: np.ndarray):
-    """The pose part of :func:`gripper_frame_pose`: ``(pose, R @ R_flip, offset, grasp x axis)``."""
-    M = R * _FLIP  # R @ R_flip
+
+def grasp_family(mode: str) -> str:
+    """The frame family (``top`` | ``side``) of grasp ``mode``."""
+    return GRASP_MODES[mode][0]
+
+
+def grasp_columns(mode: str = DEFAULT_GRASP) -> tuple[int, float, int, float]:
+    """``(yaw column, its sign, down column, its sign)`` of the grasp frame under ``mode``: the
+    held object's yaw is the heading of ``sign * R_G[:, yaw column]`` (M's x axis), and it is upright
+    when ``sign * R_G[:, down column]`` (minus M's z axis) is ``-e_z``."""
+    perm, sign = _GRASP_FRAMES[GRASP_MODES[mode][0]]
+    return perm[0], float(sign[0]), perm[2], float(-sign[2])
+
+
+def grasp_frame_matrix(R: np.ndarray, mode: str = DEFAULT_GRASP) -> np.ndarray:
+    """``M = R_G C_mode`` (3x3): the object-side frame of a grasp (upright when the grasp is)."""
+    perm, sign = _GRASP_FRAMES[GRASP_MODES[mode][0]]
+    if perm == (0, 1, 2):
+        return R * sign  # top: R @ R_flip (today's bytes)
+    return R[:, perm] * sign
+
+
+def _gripper_pose(p: np.ndarray, R: np.ndarray, rel: np.ndarray, mode: str = DEFAULT_GRASP):
+    """The pose part of :func:`gripper_frame_pose`: ``(pose, M, offset, M's x axis)``."""
+    M = grasp_frame_matrix(R, mode)
     off = M @ rel[:3]
     pose = np.empty(4)
     pose[:3] = p + off
-    xg = R[:, 0]
+    xg = M[:, 0] if mode not in ("top", "flip") else R[:, 0]
     theta = np.arctan2(xg[1], xg[0])
     pose[3] = theta + rel[3]
     return pose, M, off, xg
 
 
-def gripper_frame_pose_value(p: np.ndarray, R: np.ndarray, rel: np.ndarray) -> np.ndarray:
+def gripper_frame_pose_value(p: np.ndarray, R: np.ndarray, rel: np.ndarray, mode: str = DEFAULT_GRASP) -> np.ndarray:
     """:func:`gripper_frame_pose`'s pose alone (the same numbers, no Jacobians)."""
-    return _gripper_pose(p, R, rel)[0]
+    return _gripper_pose(p, R, rel, mode)[0]
 
 
 def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndarray,
-                       rel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pose of an object held in a gripper, as ``(x, y, z, yaw)`` in the world frame.
+                       rel: np.ndarray, mode: str = DEFAULT_GRASP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pose of an object held in a gripper under grasp ``mode``, as ``(x, y, z, yaw)`` in the world frame.
 
     ``p``, ``R`` are the grasp frame (world), ``Jp``/``Jw`` its 3x7 positional and angular
-    Jacobians.  The object frame is ``R @ R_flip @ Rz(rel_yaw)`` with ``R_flip = diag(1,-1,-1)``
-    (rotation by pi about the grasp x axis), at position ``p + R @ R_flip @ rel_xyz``.  For a top
-    grasp (grasp z axis pointing down) this frame is upright and equals ``Rz(theta + rel_yaw)``
-    with ``theta = atan2(R[1,0], R[0,0])`` the gripper yaw; that is the yaw reported here.
+    Jacobians.  The object frame is ``M @ Rz(rel_yaw)`` with ``M = R @ C_mode``
+    (:func:`grasp_frame_matrix`; for ``top``, ``C = R_flip = diag(1,-1,-1)``, the rotation by pi
+    about the grasp x axis), at position ``p + M @ rel_xyz``.  When the grasp is upright under
+    its mode (:func:`upright_values`) this frame is ``Rz(theta + rel_yaw)`` with ``theta`` the
+    heading of ``M``'s x axis (for ``top``: ``atan2(R[1,0], R[0,0])``); that is the yaw reported here.
 
     Returns ``(pose, d pose / d q (4x7), d pose / d rel (4x4))``.
     """
-    pose, M, off, xg = _gripper_pose(p, R, rel)
+    pose, M, off, xg = _gripper_pose(p, R, rel, mode)
     Jq = np.empty((4, 7))
     # d off / d q_j = w_j x off
     Jq[:3] = Jp + cross_cols(Jw, off)
-    dx = cross_cols(Jw, xg)  # 3x7: d x_g / d q
+    dx = cross_cols(Jw, xg)  # 3x7: d x_M / d q
     n2 = xg[0] ** 2 + xg[1] ** 2
     Jq[3] = (xg[0] * dx[1] - xg[1] * dx[0]) / max(n2, 1e-12)
     Jr = np.zeros((4, 4))
@@ -139,33 +180,43 @@ def gripper_frame_pose(p: np.ndarray, R: np.ndarray, Jp: np.ndarray, Jw: np.ndar
     return pose, Jq, Jr
 
 
-def upright_values(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _down_axis(R: np.ndarray, mode: str) -> np.ndarray:
+    """The grasp-frame axis that must point down under ``mode`` (top: ``z_G``; side: ``x_G``)."""
+    if mode in ("top", "flip"):
+        return R[:, 2]
+    _, _, col, sign = grasp_columns(mode)
+    return R[:, col] * sign
+
+
+def upright_values(R: np.ndarray, mode: str = DEFAULT_GRASP) -> tuple[np.ndarray, np.ndarray]:
     """The residuals of :func:`upright_residual` and :func:`downward_residual` alone: ``(h_up (2,), h_down (1,))``."""
-    zg = R[:, 2]
+    zg = _down_axis(R, mode)
     return zg[:2].copy(), np.array([zg[2] + 0.5])
 
 
-def upright_downward(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def upright_downward(R: np.ndarray, Jw: np.ndarray, mode: str = DEFAULT_GRASP
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`upright_residual` and :func:`downward_residual` from one cross product:
     ``(h_up (2,), J_up (2x7), h_down (1,), J_down (1x7))``."""
-    hu, hd = upright_values(R)
-    dz = cross_cols(Jw, R[:, 2])
+    hu, hd = upright_values(R, mode)
+    dz = cross_cols(Jw, _down_axis(R, mode))
     return hu, dz[:2].copy(), hd, dz[2:3].copy()
 
 
-def upright_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Residual (2,) that vanishes when the grasp z axis is vertical: x, y of ``R[:, 2]``.
+def upright_residual(R: np.ndarray, Jw: np.ndarray, mode: str = DEFAULT_GRASP) -> tuple[np.ndarray, np.ndarray]:
+    """Residual (2,) that vanishes when the mode's down axis (:func:`grasp_columns`; ``z_G`` for a
+    top grasp) is vertical: its x, y components.
 
     Returns ``(h, dh/dq (2x7))``.  The direction (down, not up) is a separate inequality, see
     :func:`downward_residual`.
     """
-    hu, Ju, _, _ = upright_downward(R, Jw)
+    hu, Ju, _, _ = upright_downward(R, Jw, mode)
     return hu, Ju
 
 
-def downward_residual(R: np.ndarray, Jw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Inequality ``h <= 0`` with ``h = z_g . e_z + 0.5``: the grasp z axis points downward."""
-    _, _, hd, Jd = upright_downward(R, Jw)
+def downward_residual(R: np.ndarray, Jw: np.ndarray, mode: str = DEFAULT_GRASP) -> tuple[np.ndarray, np.ndarray]:
+    """Inequality ``h <= 0`` with ``h = d . e_z + 0.5``: the mode's down axis ``d`` points downward."""
+    _, _, hd, Jd = upright_downward(R, Jw, mode)
     return hd, Jd
 
 

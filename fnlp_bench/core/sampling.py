@@ -40,12 +40,14 @@ itself is decided by the NLP.  Every generated sequence is validated with :func:
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
 
 from fnlp_bench.core.actions import Action, SymbolicState, apply, initial_state, simulate
-from fnlp_bench.core.geometry import point_in_rect, rect_circle_distance, rect_corners, rects_overlap
+from fnlp_bench.core.limits import check_sequence_length
+from fnlp_bench.core.geometry import GRASP_MODES, point_in_rect, rect_circle_distance, rect_corners, rects_overlap
 from fnlp_bench.core.scene import (
     BLOCK_MAX_SX, BLOCK_SIZE, BLOCK_SIZE_JITTER, FOOTPRINT_CLEARANCE, MAIN_TABLE_NAME, MAIN_TABLE_SIZE,
     MAIN_TABLE_SIZE_JITTER, MAIN_TABLE_TOP_Z, MAX_ROBOTS, MAX_SAMPLING_TRIES, Object, OBJECT_YAW_RANGE,
@@ -130,11 +132,47 @@ def _clear(state: SymbolicState, name: str) -> bool:
     return all(p != name for p in state.parents.values())
 
 
+def _mode_weights(grasp_modes: dict, verb: str) -> tuple[list[str], np.ndarray] | None:
+    """``(modes, probabilities)`` of ``verb`` under a :func:`random_sequence` ``grasp_modes`` mix."""
+    mix = grasp_modes.get(verb) if any(isinstance(v, dict) for v in grasp_modes.values()) else grasp_modes
+    if not mix:
+        return None
+    for m, w in mix.items():
+        if m not in GRASP_MODES:
+            raise UserError(f"unknown grasp mode {m!r} in grasp_modes; use one of {', '.join(GRASP_MODES)}")
+        if not (float(w) >= 0 and np.isfinite(float(w))):
+            raise UserError(f"grasp_modes weight of {m!r} must be a finite number >= 0 (got {w})")
+    modes = list(mix)
+    w = np.array([float(mix[m]) for m in modes])
+    if not w.sum() > 0:
+        raise UserError(f"grasp_modes weights of {verb} sum to 0; give one mode a positive weight")
+    return modes, w / w.sum()
+
+
+def draw_grasp_modes(actions: list[Action], rng: np.random.Generator, grasp_modes: dict) -> list[Action]:
+    """``actions`` with the grasp mode of every pick and handover drawn from ``grasp_modes``:
+    weights per mode (``{"top": 2, "side": 1}``, for picks and handovers alike) or per verb
+    (``{"pick": {...}, "handover": {...}}``; a verb left out keeps ``top``).  One draw per pick
+    and handover, in sequence order."""
+    per = {v: _mode_weights(grasp_modes, v) for v in ("pick", "handover")}
+    out = []
+    for a in actions:
+        mw = per.get(a.kind)
+        if mw is not None:
+            a = replace(a, grasp=mw[0][int(rng.choice(len(mw[0]), p=mw[1]))])
+        out.append(a)
+    return out
+
+
 def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: str | None = None,
-                    handover_weight: float = 1.0) -> list[Action]:
-    """A symbolically valid sequence of exactly ``length`` actions (see the module docstring)."""
+                    handover_weight: float = 1.0, grasp_modes: dict | None = None) -> list[Action]:
+    """A symbolically valid sequence of exactly ``length`` actions (see the module docstring).
+
+    ``grasp_modes`` (None: every grasp ``top``, today's draw, byte for byte): a mode mix for
+    :func:`draw_grasp_modes`, drawn from ``rng`` after the sequence (so the sequence is the same)."""
     if len(scene.robots) < 1:
         raise UserError("scene has no robot; add one to its 'robots' list")
+    check_sequence_length(int(length), "random sequence length")
     parts = _compositions(length, rng, handover_weight)
     # an odd length needs one 3-action move: a handover move, or (with probability
     # LONE_PICK_P) two-action moves followed by a final lone pick (the object stays held)
@@ -142,8 +180,8 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
     if length % 2 == 1 and rng.random() < LONE_PICK_P:
         parts = [2] * (length // 2) + [1]
         lone_pick = True
-    if any(p == 3 for p in parts) and len(scene.robots) < 2:
-        parts = [2] * (length // 2) if length % 2 == 0 else parts
+    if any(p == 3 for p in parts) and len(scene.robots) < 2:  # no handover with one robot: a lone pick instead
+        parts = [2] * (length // 2) + [1] * (length % 2)
     goal = goal or GOAL_TYPES[rng.integers(len(GOAL_TYPES))]
     if goal not in GOAL_TYPES:
         raise UserError(f"unknown goal type {goal!r}; use one of {', '.join(GOAL_TYPES)}")
@@ -219,6 +257,8 @@ def random_sequence(scene: Scene, length: int, rng: np.random.Generator, goal: s
         for a in move:
             state = apply(state, a, scene)
         actions.extend(move)
+    if grasp_modes is not None:
+        actions = draw_grasp_modes(actions, rng, grasp_modes)
     simulate(scene, actions)
     return actions
 
@@ -401,15 +441,16 @@ def random_scene(
 # ----------------------------------------------------------------------------------------
 def instance(rng: np.random.Generator | int, robots: int = 2, blocks: int = 3, obstacles: int = 2,
              length: int | tuple[int, int] = (4, 7), robot_layout: str = "slots",
-             handover_weight: float = 1.0) -> tuple[Scene, list[Action]]:
+             handover_weight: float = 1.0, grasp_modes: dict | None = None) -> tuple[Scene, list[Action]]:
     """A random ``(scene, actions)`` pair: the scene, then (for a ``length`` range) the sequence
     length uniform in ``[lo, hi]``, then the sequence, all drawn from one generator in that order.
 
     The defaults are Train's size (2 robots, 3 blocks, 2 obstacles, 4-7 actions).  Dataset
     generation (with a split's spec), ``bench solve`` / ``bench extract`` and the CLI's random
     instances all draw through here, so an instance seed means the same instance everywhere.
+    ``grasp_modes``: the grasp-mode mix of :func:`random_sequence` (None: all ``top``, today's draw).
     """
     rng = np.random.default_rng(rng) if not isinstance(rng, np.random.Generator) else rng
     sc = random_scene(rng, n_robots=robots, n_blocks=blocks, n_obstacles=obstacles, robot_layout=robot_layout)
     n = int(length) if isinstance(length, (int, np.integer)) else int(rng.integers(length[0], length[1] + 1))
-    return sc, random_sequence(sc, n, rng, handover_weight=handover_weight)
+    return sc, random_sequence(sc, n, rng, handover_weight=handover_weight, grasp_modes=grasp_modes)

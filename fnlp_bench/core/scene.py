@@ -13,8 +13,9 @@ Conventions (all lengths in metres, all angles in radians, world frame z up):
 
 Scenes are plain frozen data; they serialise to JSON exactly (floats via ``repr``).  Random scenes
 are drawn by :mod:`fnlp_bench.core.sampling` (whose ranges are the constants below).  The module is
-about 530 lines because the data classes, their JSON form and :meth:`Scene.validate` with its
-one-line messages belong together.
+about 630 lines because the data classes, their JSON form and :meth:`Scene.validate` (its one-line
+messages and its O(n log n) overlap sweep) belong together.  The bounds it checks are in
+:mod:`fnlp_bench.core.limits`.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from fnlp_bench.core import limits as lim
 from fnlp_bench.core.geometry import point_in_rect, rect_circle_distance, rect_corners, rects_overlap, wrap_angle
 from fnlp_bench.errors import UserError, suggest
 
@@ -256,15 +258,7 @@ class Scene:
         The yaw is wrapped to ``[-pi, pi)``.
         """
         o = self.object(name)
-        t = self.table(o.parent)
-        c, s = math.cos(t.yaw), math.sin(t.yaw)
-        x, y, yaw = o.start
-        return (
-            t.x + c * x - s * y,
-            t.y + s * x + c * y,
-            t.top_z + o.size[2] / 2.0,
-            wrap_angle(t.yaw + yaw),
-        )
+        return _start_world(o, self.table(o.parent))
 
     def object_start_footprint(self, name: str) -> tuple[float, float, float, float, float]:
         """World footprint rectangle ``(x, y, yaw, sx, sy)`` of object ``name`` at the start."""
@@ -347,10 +341,18 @@ class Scene:
         (margin 0); no overlapping object start footprints (oriented rectangles, for boxes
         whose height ranges overlap), no object overlapping another table (e.g. a pad) or a
         robot base (radius :data:`ROBOT_BASE_RADIUS`); no two tables intersecting; each
-        robot base on some table top.
+        robot base on some table top; and the workspace of :mod:`fnlp_bench.core.limits`
+        (counts first, then coordinates, yaws and extents).  The overlap checks take
+        O(n log n) (:meth:`_check_start_overlaps`).
         """
-        seen: dict[str, str] = {}
         groups = (("tables", self.tables), ("robots", self.robots), ("objects", self.objects))
+        for (group, items), most in zip(groups, (lim.MAX_TABLES, lim.MAX_ROBOTS, lim.MAX_OBJECTS)):
+            if len(items) > most:
+                raise UserError(
+                    f"scene.{group}: {len(items)} entries, more than the workspace's limit of {most} "
+                    f"(core.limits.MAX_{group.upper()}, docs/scene.md 'Workspace'); use at most {most}"
+                )
+        seen: dict[str, str] = {}
         for group, items in groups:
             for i, it in enumerate(items):
                 where = f"scene.{group}[{i}]"
@@ -367,6 +369,7 @@ class Scene:
                         v = getattr(it, field)
                         if not _is_num(v) or not math.isfinite(v):
                             raise UserError(f"{where}.{field} ({it.name!r}): expected a finite number (got {_fmt(v)})")
+                        _check_bound(where, field, it.name, v)
                 if hasattr(it, "size"):
                     s = it.size
                     if (
@@ -377,6 +380,12 @@ class Scene:
                         raise UserError(
                             f"{where}.size ({it.name!r}): expected 3 positive numbers (got {_fmt(s)})"
                         )
+                    most = lim.MAX_OBJECT_EXTENT if group == "objects" else lim.MAX_TABLE_EXTENT
+                    if not all(lim.MIN_EXTENT <= v <= most for v in s):
+                        raise UserError(
+                            f"{where}.size ({it.name!r}): {_fmt(s)} has an extent outside the workspace's "
+                            f"[{lim.MIN_EXTENT:g}, {most:g}] m (docs/scene.md 'Workspace'); use sizes in that range"
+                        )
                 if hasattr(it, "start"):
                     s = it.start
                     if not isinstance(s, (tuple, list)) or len(s) != 3 or not all(
@@ -385,6 +394,7 @@ class Scene:
                         raise UserError(
                             f"{where}.start ({it.name!r}): expected 3 finite numbers [x, y, yaw] (got {_fmt(s)})"
                         )
+                    _check_bound(where, "start[2]", it.name, s[2])
                 if hasattr(it, "kind") and it.kind not in OBJECT_KINDS:
                     raise UserError(
                         f"{where}.kind ({it.name!r}): expected one of {', '.join(OBJECT_KINDS)} (got {_fmt(it.kind)})"
@@ -404,35 +414,7 @@ class Scene:
                     f"table {t.name!r} (|x| <= {t.size[0] / 2:g}, |y| <= {t.size[1] / 2:g}); move it onto the table"
                 )
 
-        # Object-object overlap (same height band), object vs other tables and robot bases.
-        fps = [self.object_start_footprint(o.name) for o in self.objects]
-        zr = [
-            (self.table(o.parent).top_z, self.table(o.parent).top_z + o.size[2]) for o in self.objects
-        ]
-        for i, a in enumerate(self.objects):
-            for j in range(i + 1, len(self.objects)):
-                b = self.objects[j]
-                if _intervals_overlap(zr[i], zr[j]) and rects_overlap(fps[i], fps[j]):
-                    raise UserError(
-                        f"scene.objects[{j}] ({b.name!r}) overlaps {a.name!r} at the start; "
-                        "move one of them so their footprints are disjoint"
-                    )
-            for t in self.tables:
-                if t.name != a.parent and _intervals_overlap(zr[i], t.z_range()) and rects_overlap(
-                    fps[i], t.footprint()
-                ):
-                    raise UserError(
-                        f"scene.objects[{i}] ({a.name!r}) intersects table {t.name!r} at the start; "
-                        f"move it off {t.name!r} or set its parent to {t.name!r}"
-                    )
-            for r in self.robots:
-                if _intervals_overlap(zr[i], (r.z, r.z + 0.1)) and (
-                    rect_circle_distance(fps[i], r.x, r.y) < ROBOT_BASE_RADIUS
-                ):
-                    raise UserError(
-                        f"scene.objects[{i}] ({a.name!r}) overlaps the base of robot {r.name!r} "
-                        f"(keep it > {ROBOT_BASE_RADIUS:g} m from ({r.x:g}, {r.y:g})); move it"
-                    )
+        self._check_start_overlaps()
         for i, a in enumerate(self.tables):
             for j in range(i + 1, len(self.tables)):
                 b = self.tables[j]
@@ -448,6 +430,120 @@ class Scene:
                     f"scene.robots[{i}] ({r.name!r}): base ({r.x:g}, {r.y:g}, {r.z:g}) is not on any table top; "
                     "set z to a table's top_z and (x, y) inside that table"
                 )
+
+    def _check_start_overlaps(self) -> None:
+        """The start-overlap checks of :meth:`validate` (object vs object, table, robot base), in
+        O(n log n) for n objects plus the pairs whose bounding boxes meet (:func:`_box_pairs`).
+
+        The first problem reported is the one the plain pairwise scan would report: objects in
+        order, each against the later objects, then the other tables, then the robot bases.
+        """
+        n = len(self.objects)
+        if not n:
+            return
+        tables = {t.name: t for t in self.tables}  # (lookups by name would make this O(n^2))
+        fps, zr = [], []
+        for o in self.objects:
+            t = tables[o.parent]
+            x, y, _, yaw = _start_world(o, t)
+            fps.append((x, y, yaw, o.size[0], o.size[1]))  # as object_start_footprint
+            zr.append((t.top_z, t.top_z + o.size[2]))
+        lo, hi = _aabbs(fps)
+        z = np.array(zr, dtype=float)
+        first: dict[int, int] = {}  # object i -> the first later object j it overlaps
+        for i, j in _box_pairs(lo, hi):
+            if _intervals_overlap(zr[i], zr[j]) and rects_overlap(fps[i], fps[j]):
+                first[i] = min(j, first.get(i, j))
+        tfps = [t.footprint() for t in self.tables]
+        tlo, thi = _aabbs(tfps)
+        tz = np.array([t.z_range() for t in self.tables], dtype=float).reshape(-1, 2)
+        rxy = np.array([(r.x, r.y) for r in self.robots], dtype=float).reshape(-1, 2)
+        rz = np.array([(r.z, r.z + 0.1) for r in self.robots], dtype=float).reshape(-1, 2)
+        for i, a in enumerate(self.objects):
+            if i in first:
+                j = first[i]
+                raise UserError(
+                    f"scene.objects[{j}] ({self.objects[j].name!r}) overlaps {a.name!r} at the start; "
+                    "move one of them so their footprints are disjoint"
+                )
+            near = np.all((tlo < hi[i] + _BOX_SLACK) & (lo[i] < thi + _BOX_SLACK), axis=1) & _bands_meet(z[i], tz)
+            for k in np.nonzero(near)[0]:
+                t = self.tables[k]
+                if t.name != a.parent and _intervals_overlap(zr[i], t.z_range()) and rects_overlap(fps[i], tfps[k]):
+                    raise UserError(
+                        f"scene.objects[{i}] ({a.name!r}) intersects table {t.name!r} at the start; "
+                        f"move it off {t.name!r} or set its parent to {t.name!r}"
+                    )
+            gap = np.maximum(np.maximum(lo[i] - rxy, rxy - hi[i]), 0.0)
+            near = (np.hypot(gap[:, 0], gap[:, 1]) < ROBOT_BASE_RADIUS + _BOX_SLACK) & _bands_meet(z[i], rz)
+            for k in np.nonzero(near)[0]:
+                r = self.robots[k]
+                if _intervals_overlap(zr[i], (r.z, r.z + 0.1)) and (
+                    rect_circle_distance(fps[i], r.x, r.y) < ROBOT_BASE_RADIUS
+                ):
+                    raise UserError(
+                        f"scene.objects[{i}] ({a.name!r}) overlaps the base of robot {r.name!r} "
+                        f"(keep it > {ROBOT_BASE_RADIUS:g} m from ({r.x:g}, {r.y:g})); move it"
+                    )
+
+
+#: m; bounding boxes are compared with this slack, so that the exact tests decide every pair whose
+#: boxes touch or nearly touch (a filter, never a verdict: rounding in the boxes is ~1e-15 m).
+_BOX_SLACK = 1e-6
+
+
+def _aabbs(fps: Sequence[tuple[float, float, float, float, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """World axis-aligned bounding boxes ``(lo (n, 2), hi (n, 2))`` of footprints ``(x, y, yaw, sx, sy)``."""
+    f = np.array(fps, dtype=float).reshape(-1, 5)
+    c, s = np.abs(np.cos(f[:, 2])), np.abs(np.sin(f[:, 2]))
+    half = 0.5 * np.stack([c * f[:, 3] + s * f[:, 4], s * f[:, 3] + c * f[:, 4]], axis=1)
+    return f[:, :2] - half, f[:, :2] + half
+
+
+def _bands_meet(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per row of ``b`` (n, 2): whether it and the height interval ``a`` overlap (as :func:`_intervals_overlap`)."""
+    return np.minimum(a[1], b[:, 1]) - np.maximum(a[0], b[:, 0]) > 1e-9
+
+
+def _box_pairs(lo: np.ndarray, hi: np.ndarray) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)``, ``i < j``, of boxes that overlap or come within :data:`_BOX_SLACK`, by sort
+    and sweep along the axis where the box centres spread most: O(n log n + pairs met on that axis)."""
+    n = len(lo)
+    if n < 2:
+        return []
+    ax = int(np.argmax(np.ptp(lo + hi, axis=0)))
+    other = 1 - ax
+    order = np.argsort(lo[:, ax], kind="stable")
+    slo, shi = lo[order], hi[order]
+    ends = np.searchsorted(slo[:, ax], shi[:, ax] + _BOX_SLACK, side="left")
+    out: list[tuple[int, int]] = []
+    for p in range(n):
+        q = np.arange(p + 1, max(p + 1, int(ends[p])))
+        if not len(q):
+            continue
+        q = q[(slo[q, other] < shi[p, other] + _BOX_SLACK) & (slo[p, other] < shi[q, other] + _BOX_SLACK)]
+        i = int(order[p])
+        for j in order[q]:
+            out.append((min(i, int(j)), max(i, int(j))))
+    return out
+
+
+def _start_world(o: Object, t: Table) -> tuple[float, float, float, float]:
+    """World pose ``(x, y, z, yaw)`` of the centre of object ``o`` at its start on table ``t`` (yaw wrapped)."""
+    c, s = math.cos(t.yaw), math.sin(t.yaw)
+    x, y, yaw = o.start
+    return (t.x + c * x - s * y, t.y + s * x + c * y, t.top_z + o.size[2] / 2.0, wrap_angle(t.yaw + yaw))
+
+
+def _check_bound(where: str, field: str, name: str, v: float) -> None:
+    """A one-line UserError when coordinate ``field`` (x, y, z, top_z, or a yaw) leaves the workspace."""
+    most, unit = (lim.MAX_ABS_YAW, "rad") if "yaw" in field or field == "start[2]" else (lim.WORKSPACE_HALF_EXTENT, "m")
+    if abs(v) > most:
+        raise UserError(
+            f"{where}.{field} ({name!r}): {v:g} is outside the workspace (|{field}| <= {most:g} {unit}, "
+            "docs/scene.md 'Workspace'); move the scene near the origin"
+            + (" or wrap the angle to [-pi, pi]" if unit == "rad" else "")
+        )
 
 
 def _intervals_overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:

@@ -29,6 +29,7 @@ import pybullet_data
 from pybullet_utils import bullet_client
 
 from fnlp_bench.errors import UserError
+from fnlp_bench.core.limits import check_render_size
 from fnlp_bench.core.scene import Scene
 
 try:  # the shared robot model; fall back to the same constants while it is unavailable
@@ -263,8 +264,10 @@ class BulletWorld:
         labels ``(name, u, v)`` of the robots and objects whose anchor (:meth:`label_points`)
         projects into the image (pixels: ``u`` right, ``v`` down, from the top-left corner).
 
-        ``camera`` overrides keys of :data:`DEFAULT_CAMERA` (see :func:`camera_matrices`).
+        ``camera`` overrides keys of :data:`DEFAULT_CAMERA` (see :func:`camera_matrices`).  Each side
+        is at most :data:`~fnlp_bench.core.limits.MAX_RENDER_SIDE` pixels (else a one-line UserError).
         """
+        check_render_size(width, height)  # the TinyRenderer aborts the process beyond a few 10^4 pixels a side
         view, proj = camera_matrices(width, height, camera)
         img = self.client.getCameraImage(
             int(width),

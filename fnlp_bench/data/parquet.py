@@ -1,11 +1,13 @@
 """Parquet shards: records to Arrow tables and back, :func:`write_shard`, shard listing, reading
 splits (:func:`read_split`, :func:`iter_records`).
 
-A shard is four tables, ``{shard}.nlps.parquet``, ``{shard}.variables.parquet``,
-``{shard}.constraints.parquet`` and ``{shard}.mis.parquet`` (schemas in
-:mod:`fnlp_bench.data.schema`).  The writer is deterministic: the same records give
-byte-identical files (for the same pyarrow version, which the manifest records).  Shards are
-looked up in the dataset directory itself and in its ``shards/`` subdirectory.
+A shard is four files, one per table: ``nlps/{shard}.parquet``, ``variables/{shard}.parquet``,
+``constraints/{shard}.parquet`` and ``mis/{shard}.parquet`` under a shard root (schemas in
+:mod:`fnlp_bench.data.schema`, layout in :mod:`fnlp_bench.data.layout`).  The writer is
+deterministic: the same records give byte-identical files (for the same pyarrow version, which
+the manifest records).  Shard roots are the dataset directory itself and its ``shards/``
+subdirectory.  Every reader of a folder with a manifest checks it first
+(:func:`fnlp_bench.data.manifest.guard`: sha256, no stray or missing file, counts).
 """
 
 from __future__ import annotations
@@ -22,7 +24,8 @@ import pyarrow.parquet as pq
 from fnlp_bench.errors import UserError
 from fnlp_bench.nlp import FEATURE_DIM
 from fnlp_bench.data.io import cleanup, commit, first_line, sha256_file, temp_path
-from fnlp_bench.data.manifest import check_manifest_version
+from fnlp_bench.data.layout import SHARD_ROOTS, check_not_flat, shard_files, shard_paths
+from fnlp_bench.data.manifest import guard
 from fnlp_bench.data.schema import LABELLING_FIELDS, SCHEMAS, TABLES, VARIABLE_KEYS, check_parquet, validate_record
 
 #: Parquet writer settings; pinned so that the same records give byte-identical files
@@ -129,22 +132,19 @@ def records_to_tables(records: list[Mapping]) -> dict[str, pa.Table]:
     return {"nlps": t_nlps, "variables": t_vars, "constraints": t_cons, "mis": t_mis}
 
 
-def shard_files(shard_name: str) -> dict[str, str]:
-    """``{table: file name}`` of a shard."""
-    return {t: f"{shard_name}.{t}.parquet" for t in TABLES}
-
-
 def write_shard(records: list[Mapping], out_dir: Path | str, shard_name: str) -> dict[str, str]:
-    """Write ``records`` as one Parquet shard in ``out_dir``; return ``{file name: sha256}``.
+    """Write ``records`` as one Parquet shard under the shard root ``out_dir`` (``out_dir/{table}/
+    {shard_name}.parquet``); return ``{path relative to out_dir: sha256}``.
 
-    Atomic per file; the ``.nlps.parquet`` file is moved into place last, so its presence means
-    the whole shard is there.  Deterministic: the same records give byte-identical files.
+    Atomic per file; the ``nlps`` file is moved into place last, so its presence means the whole
+    shard is there.  Deterministic: the same records give byte-identical files.
     Records are validated first (``ValueError`` naming the NLP and field on a schema violation).
     """
     _check_name(shard_name, "shard name")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     tables = records_to_tables(list(records))
+    for t in TABLES:
+        (out / t).mkdir(parents=True, exist_ok=True)
     names = shard_files(shard_name)
     order = ("variables", "constraints", "mis", "nlps")
     plan = [(temp_path(out / names[t]), out / names[t], t) for t in order]
@@ -163,23 +163,23 @@ def _check_name(name: str, what: str) -> None:
         raise ValueError(f"{what} {name!r} must be non-empty, not start with '.', and use only [A-Za-z0-9._+-]")
 
 
-SHARD_SUBDIRS = ("", "shards")
-
-
 def list_shards(directory: Path | str) -> list[str]:
-    """The complete shards (those with a ``.nlps.parquet`` file) in ``directory`` and ``directory/shards``.
+    """The complete shards (those with an ``nlps`` file) under ``directory`` and ``directory/shards``.
 
-    Returned as paths relative to ``directory`` without the table suffix (``"shards/train-00000"``),
-    sorted within each folder, the top folder first.
+    Returned as shard ids relative to ``directory`` (``"shards/train-00000"``), sorted within each
+    shard root, the top folder first (:func:`fnlp_bench.data.layout.shard_paths` gives the files).
+    A folder with a manifest is verified against it first (:func:`fnlp_bench.data.manifest.guard`);
+    one in the flat layout of schema version 1 is refused.
     """
     d = Path(directory)
     if not d.is_dir():
         raise UserError(f"dataset directory {d} does not exist")
+    guard(d)
+    check_not_flat(d)
     out = []
-    for sub in SHARD_SUBDIRS:
-        folder = d / sub if sub else d
-        names = sorted(p.name[: -len(".nlps.parquet")] for p in folder.glob("*.nlps.parquet")
-                       if not p.name.startswith("."))
+    for sub in SHARD_ROOTS:
+        folder = (d / sub if sub else d) / "nlps"
+        names = sorted(p.name[: -len(".parquet")] for p in folder.glob("*.parquet") if not p.name.startswith("."))
         out.extend(f"{sub}/{n}" if sub else n for n in names)
     return out
 
@@ -205,8 +205,8 @@ def _repeat_mask(mask: np.ndarray, counts: np.ndarray) -> np.ndarray:
 
 
 def _read_shard_split(d: Path, shard: str, split: str | None) -> dict[str, pa.Table] | None:
-    files = shard_files(shard)
-    nlps = read_table(d / files["nlps"])
+    files = shard_paths(d, shard)
+    nlps = read_table(files["nlps"])
     if split is None:
         mask = np.ones(nlps.num_rows, dtype=bool)
     else:
@@ -215,10 +215,10 @@ def _read_shard_split(d: Path, shard: str, split: str | None) -> dict[str, pa.Ta
             return None
     out = {"nlps": nlps.filter(pa.array(mask)) if not mask.all() else nlps}
     for t, count_col in (("variables", "n_variables"), ("constraints", "n_constraints"), ("mis", "n_mis")):
-        tab = read_table(d / files[t])
+        tab = read_table(files[t])
         counts = nlps[count_col].to_numpy()
         if tab.num_rows != int(counts.sum()):
-            raise UserError(f"file {d / files[t]} has {tab.num_rows} rows, {d / files['nlps']} says "
+            raise UserError(f"file {files[t]} has {tab.num_rows} rows, {files['nlps']} says "
                             f"{int(counts.sum())}; delete the shard and rerun fnlp-bench generate")
         if not mask.all():
             tab = tab.filter(pa.array(_repeat_mask(mask, counts)))
@@ -231,7 +231,7 @@ def dataset_splits(directory: Path | str) -> list[str]:
     d = Path(directory)
     names: set[str] = set()
     for shard in list_shards(d):
-        names.update(read_table(d / shard_files(shard)["nlps"], ["split"])["split"].to_pylist())
+        names.update(read_table(shard_paths(d, shard)["nlps"], ["split"])["split"].to_pylist())
     return sorted(names)
 
 
@@ -242,7 +242,6 @@ def read_split(directory: Path | str, split: str) -> dict[str, pa.Table]:
     the ``nlps`` table.  ``table.to_pandas()`` gives a DataFrame.
     """
     d = Path(directory)
-    check_manifest_version(d)
     parts = [p for s in list_shards(d) if (p := _read_shard_split(d, s, split)) is not None]
     if not parts:
         raise UserError(f"no NLPs of split {split!r} in {d} (splits: {', '.join(dataset_splits(d)) or 'none'})")
@@ -297,7 +296,6 @@ def iter_records(directory: Path | str, split: str | None = None) -> Iterator[di
     ``features`` float32, ``y`` int8), so ``write_shard(list(iter_records(d)), ...)`` round-trips.
     """
     d = Path(directory)
-    check_manifest_version(d)
     for shard in list_shards(d):
         part = _read_shard_split(d, shard, split)
         if part is not None:

@@ -11,10 +11,17 @@ Splits (paper §V-A):
   ``val_fraction`` of NLPs (by index) form the validation part (same distribution);
 * ``blocks`` — as ``train`` with 2 more blocks (+Blocks);
 * ``robots`` — as ``train`` with 1 more robot (+Robots);
-* ``actions`` — as ``train`` with sequences of 8–10 actions (+Actions).
+* ``actions`` — as ``train`` with sequences of 8–10 actions (+Actions);
+* ``test`` — Train's distribution with its own instance seeds, held out from training and model
+  selection (the paper's "Train Data" column; tables title it "Train").  Presets made before it
+  (``quick-v1``–``quick-v5``, ``paper-v1``/``-v2``, ``tiny-v1``) have the first four splits only.
+
+``SPLITS`` lists every split name; a split's position in it is the spawn key of its instance seeds
+(:func:`fnlp_bench.data.generate.instance_seed`), so names are only ever appended.
 
 The ``tiny`` preset (for tests) keeps the object and robot counts but shortens the sequences so
-that a whole dataset takes seconds; it says so in its ``note``.
+that a whole dataset takes seconds; it says so in its ``note``.  ``tiny-v2``'s train part (seed 0)
+holds both classes (two of its four training NLPs have infeasible variables).
 """
 
 from __future__ import annotations
@@ -25,9 +32,11 @@ from dataclasses import asdict, dataclass
 from fnlp_bench.errors import UserError
 from fnlp_bench.core.sampling import matched_handover_weight
 
-SPLITS = ("train", "blocks", "robots", "actions")
-#: how tables and figures title the splits (the paper's names)
-SPLIT_TITLES: dict[str, str] = {"train": "Train", "blocks": "+Blocks", "robots": "+Robots", "actions": "+Actions"}
+#: every split name; append only (a split's position is the spawn key of its instance seeds)
+SPLITS = ("train", "blocks", "robots", "actions", "test")
+#: how tables and figures title the splits (the paper's names; ``test`` is the held-out "Train" column)
+SPLIT_TITLES: dict[str, str] = {"train": "Train", "blocks": "+Blocks", "robots": "+Robots", "actions": "+Actions",
+                                "test": "Train"}
 
 
 @dataclass(frozen=True)
@@ -44,6 +53,14 @@ class SplitSpec:
     robot_layout: str = "slots"
     #: composition weight of handover moves (``fnlp_bench.core.sampling``; 1 = uniform compositions)
     handover_weight: float = 1.0
+    #: grasp-mode mix of the sequences' picks and handovers, ``((verb, ((mode, weight), ...)), ...)``
+    #: (:func:`fnlp_bench.core.sampling.draw_grasp_modes`); None = every grasp ``top`` (the draw of
+    #: the presets made before grasp modes; left out of the config dict, as the other defaults are)
+    grasp_modes: tuple[tuple[str, tuple[tuple[str, float], ...]], ...] | None = None
+
+    def grasp_mix(self) -> dict | None:
+        """:attr:`grasp_modes` as the sampler's ``{verb: {mode: weight}}`` (None stays None)."""
+        return None if self.grasp_modes is None else {v: dict(m) for v, m in self.grasp_modes}
 
 
 @dataclass(frozen=True)
@@ -81,23 +98,38 @@ def _split_dict(spec: SplitSpec) -> dict:
         del d["robot_layout"]
     if d["handover_weight"] == 1.0:
         del d["handover_weight"]
+    if d["grasp_modes"] is None:
+        del d["grasp_modes"]
     return d
 
 
 def _standard(n_train: int, n_test: int, robot_layout: str = "slots",
-              matched_handovers: bool = False) -> dict[str, SplitSpec]:
-    """The four splits of paper §V-A.  ``matched_handovers``: +Actions draws its compositions with
+              matched_handovers: bool = False, test: bool = False, grasp_modes=None,
+              n_actions: int | None = None) -> dict[str, SplitSpec]:
+    """The splits of paper §V-A.  ``matched_handovers``: +Actions draws its compositions with
     the weight that gives it Train's expected share of handover moves (0.190; uniform compositions
-    give lengths 8-10 a share of 0.245), so that it differs from Train in length only."""
+    give lengths 8-10 a share of 0.245), so that it differs from Train in length only.  ``test``:
+    add the held-out ``test`` split (Train's distribution, ``n_test`` NLPs).  ``grasp_modes``: every
+    split's grasp-mode mix (:attr:`SplitSpec.grasp_modes`).  ``n_actions``: the +Actions split's size
+    (default ``n_test``; its NLPs cost about 8x a Train NLP to label)."""
     train_len, actions_len = (4, 7), (8, 10)
     w = matched_handover_weight(actions_len, train_len) if matched_handovers else 1.0
-    return {
-        "train": SplitSpec(n_train, length=train_len, robot_layout=robot_layout),
-        "blocks": SplitSpec(n_test, blocks=5, length=train_len, robot_layout=robot_layout),
-        "robots": SplitSpec(n_test, robots=3, length=train_len, robot_layout=robot_layout),
-        "actions": SplitSpec(n_test, length=actions_len, robot_layout=robot_layout, handover_weight=w),
-    }
+    splits = {"train": SplitSpec(n_train, length=train_len, robot_layout=robot_layout, grasp_modes=grasp_modes)}
+    if test:
+        splits["test"] = SplitSpec(n_test, length=train_len, robot_layout=robot_layout, grasp_modes=grasp_modes)
+    splits.update({
+        "blocks": SplitSpec(n_test, blocks=5, length=train_len, robot_layout=robot_layout, grasp_modes=grasp_modes),
+        "robots": SplitSpec(n_test, robots=3, length=train_len, robot_layout=robot_layout, grasp_modes=grasp_modes),
+        "actions": SplitSpec(n_test if n_actions is None else n_actions, length=actions_len,
+                             robot_layout=robot_layout, handover_weight=w, grasp_modes=grasp_modes),
+    })
+    return splits
 
+
+#: the grasp-mode mix of quick-v6 / paper-v3 (docs/formulation.md §3.3): picks from above, the gripper
+#: turned either way; handovers received from above or from the side at either end of the object
+GRASP_MIX_V6 = (("pick", (("top", 1.0), ("flip", 1.0))),
+                ("handover", (("top", 1.0), ("side", 1.0), ("side-flip", 1.0))))
 
 PRESETS: dict[str, Preset] = {
     p.name: p
@@ -134,9 +166,26 @@ PRESETS: dict[str, Preset] = {
                note="experimental: randomised robot bases (a random side of the table and x per robot, as the "
                     "paper randomises robot positions), 384 Train NLPs; +Robots tests one more robot, not an "
                     "unseen slot"),
+        Preset("tiny-v2", {
+            "train": SplitSpec(6, length=(3, 4)),
+            "test": SplitSpec(3, length=(3, 4)),
+            "blocks": SplitSpec(3, blocks=5, length=(2, 3)),
+            "robots": SplitSpec(3, robots=3, length=(2, 3)),
+            "actions": SplitSpec(3, length=(4, 5)),
+        }, shard_size=3, val_fraction=0.34, budget_calls=150,
+            note="for tests: tiny-v1 with a held-out test split and a Train split of 3-4 actions whose train "
+                 "part holds infeasible variables (tiny-v1's held none)"),
+        Preset("quick-v6", _standard(480, 128, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6,
+                                     n_actions=64), shard_size=8, budget_calls=250,
+               note="quick-v5's recipe with grasp modes (GRASP_MIX_V6), a held-out test split (Train's "
+                    "distribution, its own seeds) and test splits of 128 NLPs (+Actions: 64, whose NLPs cost "
+                    "about 8x to label; leaderboard/quick-v6/NOTES.md)"),
+        Preset("paper-v3", _standard(4800, 500, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6), shard_size=16,
+               budget_calls=800,
+               note="paper-v2's recipe with a held-out test split of 500 NLPs; provisional sizes"),
     )
 }
-ALIASES = {"tiny": "tiny-v1", "quick": "quick-v5", "paper": "paper-v2"}
+ALIASES = {"tiny": "tiny-v2", "quick": "quick-v6", "paper": "paper-v3"}
 
 
 def get_preset(name: str) -> Preset:

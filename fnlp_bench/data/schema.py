@@ -15,7 +15,7 @@ A *record* is the plain-Python description of one labelled NLP (see :func:`valid
                    "certified": [bool, ...]}}
 
 Labelling *times* are not deterministic and are therefore not part of a record: the generator keeps
-them in its ``{shard}.done.json`` markers (``"timings": [{"nlp_id", "label_wall_s",
+them in its ``progress/{shard}.done.json`` markers (``"timings": [{"nlp_id", "label_wall_s",
 "solver_time_s", ...}]``), which :func:`fnlp_bench.data.stats.dataset_statistics` reads when present.
 """
 
@@ -33,7 +33,8 @@ from fnlp_bench.errors import UserError
 from fnlp_bench.nlp import CONSTRAINT_TYPES, FEATURE_DIM, VARIABLE_CLASSES
 from fnlp_bench.data.io import first_line
 
-SCHEMA_VERSION = 1
+#: 2: one folder per table under shards/ (#18); 1: one flat shards/ folder
+SCHEMA_VERSION = 2
 TABLES = ("nlps", "variables", "constraints", "mis")
 VARIABLE_KINDS = ("q", "A", "a")
 
@@ -187,7 +188,8 @@ def validate_record(rec: Mapping) -> None:
 def schema_message(what: str, version) -> str:
     """The one-line error for a file of another schema version."""
     return (f"{what} has schema version {version}, this fnlp-bench reads version {SCHEMA_VERSION}; "
-            f"regenerate with fnlp-bench generate")
+            f"regenerate it with this fnlp-bench (fnlp-bench generate), or read it with an fnlp-bench that "
+            f"reads schema version {version}")
 
 
 def check_parquet(path: Path) -> None:

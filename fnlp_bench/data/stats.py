@@ -1,6 +1,6 @@
 """Summary statistics of a dataset (:func:`dataset_statistics`), including the conflict kinds
 (:func:`mis_kind`: which ``Kin`` constraint a conflict runs through) and, from the generator's
-``{shard}.done.json`` markers when present, the labelling times.
+``progress/{shard}.done.json`` markers when present, the labelling times.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from fnlp_bench.data.manifest import check_manifest_version
-from fnlp_bench.data.parquet import list_shards, read_table, shard_files
+from fnlp_bench.data.layout import marker_path, shard_paths
+from fnlp_bench.data.parquet import list_shards, read_table
 from fnlp_bench.data.schema import LABELLING_FIELDS, SCHEMAS
 
 
@@ -96,7 +96,7 @@ def _stats(nl: dict[str, np.ndarray], mis_size: np.ndarray, certified: np.ndarra
 
 
 def _shard_timings(marker: Path) -> dict[str, tuple[float, float]]:
-    """``{nlp_id: (label wall s, solver s)}`` from a generator's ``{shard}.done.json``; ``{}`` if absent."""
+    """``{nlp_id: (label wall s, solver s)}`` from a generator's ``progress/{shard}.done.json``; ``{}`` if absent."""
     try:
         info = json.loads(marker.read_text())
         out = {}
@@ -117,7 +117,7 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     count as 0), ``mis_size_histogram`` (size -> MIS), ``n_mis`` and ``labelling``:
     ``median_calls`` (feasible + infeasible solver calls per NLP), ``median_calls_feasible``,
     ``median_calls_infeasible``, ``certified_share`` (of MIS), ``budget_hit_share``,
-    ``complete_share``, ``dropped_false_mis`` (sum), and, from the ``{shard}.done.json`` markers
+    ``complete_share``, ``dropped_false_mis`` (sum), and, from the ``progress/{shard}.done.json`` markers
     when present, ``n_timed`` (NLPs with a timing), ``median_wall_time_s``,
     ``median_solver_time_s``, ``total_wall_time_s``.  ``conflicts``: ``mis_kind_histogram``
     (:func:`mis_kind` -> MIS), ``infeasible_nlps_with_handover_mis``, ``nlps_with_handover`` (a
@@ -126,23 +126,22 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
     undefined.  Histogram keys are strings (JSON).
     """
     d = Path(directory)
-    check_manifest_version(d)
     keep = None if splits is None else set(splits)
     cols = ["nlp_id", "split", "n_variables", "n_constraints", "feasible", "n_mis"] + [
         f"labelling_{k}" for k in LABELLING_FIELDS]
     nl_parts, size_parts, cert_parts, mis_split, wall_parts, solver_parts = [], [], [], [], [], []
     kind_parts, hand_parts, hmis_parts = [], [], []
     for shard in list_shards(d):
-        files = shard_files(shard)
-        nl = read_table(d / files["nlps"], cols + ["actions"])
-        mt = read_table(d / files["mis"], ["nlp_id", "variables", "certified"])
+        files = shard_paths(d, shard)
+        nl = read_table(files["nlps"], cols + ["actions"])
+        mt = read_table(files["mis"], ["nlp_id", "variables", "certified"])
         split_np = np.asarray(nl["split"].to_pylist(), dtype=object)
         mis_split_np = np.repeat(split_np, nl["n_mis"].to_numpy())
         keep_nlp = np.ones(len(split_np), bool) if keep is None else np.isin(split_np, list(keep))
         keep_mis = np.ones(len(mis_split_np), bool) if keep is None else np.isin(mis_split_np, list(keep))
         if not keep_nlp.any():
             continue
-        kinds, hmis = _shard_mis_kinds(d / files["constraints"], nl["nlp_id"].to_pylist(), mt)
+        kinds, hmis = _shard_mis_kinds(files["constraints"], nl["nlp_id"].to_pylist(), mt)
         acts = nl["actions"].to_pylist()
         nl = nl.drop_columns(["actions"])
         hand_parts.append(np.array([any(a.startswith("handover") for a in x) for x in acts], bool)[keep_nlp])
@@ -153,7 +152,7 @@ def dataset_statistics(directory: Path | str, splits: Iterable[str] | None = Non
         size_parts.append(pc.list_value_length(mt["variables"]).to_numpy(zero_copy_only=False)[keep_mis])
         cert_parts.append(mt["certified"].to_numpy(zero_copy_only=False)[keep_mis])
         mis_split.append(mis_split_np[keep_mis])
-        tim = _shard_timings(d / f"{shard}.done.json")
+        tim = _shard_timings(marker_path(d, shard))
         pairs = [tim.get(i, (np.nan, np.nan)) for i in nl["nlp_id"].to_pylist()]
         wall_parts.append(np.array([p[0] for p in pairs], dtype=float))
         solver_parts.append(np.array([p[1] for p in pairs], dtype=float))

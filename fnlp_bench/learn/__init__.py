@@ -19,7 +19,9 @@ from fnlp_bench.learn.augment import (
     AUGMENTATIONS, NEEDS_SUB_NLP_INFO, add_idle_objects, add_idle_robots, half_turn_augment, idle_entities_augment,
     idle_robot_augment, se2_augment, se2_transform, sub_nlp_augment,
 )
-from fnlp_bench.learn.checkpoint import CONFIG_NAME, METRICS_NAME, WEIGHTS_NAME, load_model, save_run
+from fnlp_bench.learn.checkpoint import (
+    CONFIG_NAME, METRICS_NAME, WEIGHTS_NAME, check_run_data, load_model, prepare_run_dir, run_data, save_run,
+)
 from fnlp_bench.learn.config import TrainConfig, default_augment, default_config, default_geometry
 from fnlp_bench.learn.dataset import FNLPDataset, Graph, GraphBatch, collate_graphs
 from fnlp_bench.learn.edge_types import CONSTRAINT_SUBTYPES, EDGE_ARITY, SUBTYPE_EDGE_ARITY, edge_key
@@ -56,7 +58,8 @@ __all__ = [
     "TrainConfig", "default_config", "default_augment", "default_geometry",
     "load_source", "split_train_val", "forward", "to_device", "train", "weighted_bce", "tune",
     # run directories
-    "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME", "save_run", "load_model",
+    "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME", "save_run", "load_model", "prepare_run_dir", "run_data",
+    "check_run_data",
     # PyTorch Geometric adapter (optional extra; torch_geometric imported on first use)
     "to_pyg", "FNLPPyGDataset", "pyg_metadata", "PYG_SUBTYPES", "VARIABLE_NODE",
 ]

@@ -5,6 +5,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from dataclasses import asdict, dataclass, field
 from typing import Any, Mapping
 
@@ -14,6 +16,13 @@ from fnlp_bench.learn.encodings import MAX_ACTIONS
 from fnlp_bench.learn.geometry import GEOMETRY_MODES
 
 __all__ = ["TrainConfig", "default_config", "default_augment", "default_geometry"]
+
+#: the integer fields' smallest values
+_INT_MIN = {"hidden": 1, "rounds": 1, "layers": 1, "batch_size": 1, "epochs": 1, "patience": 0, "seed": 0,
+            "threads": 0, "max_actions": 1}
+#: the real fields' ranges: (low, low excluded, high excluded or None); all must be finite
+_REAL_RANGE = {"lr": (0.0, True, None), "weight_decay": (0.0, False, None), "dropout": (0.0, False, 1.0),
+               "grad_clip": (0.0, False, None), "infeasible_weight": (0.0, True, None)}
 
 
 @dataclass
@@ -80,12 +89,36 @@ class TrainConfig:
     """torch device."""
 
     def __post_init__(self) -> None:
+        self._check_values()
         if self.geometry not in GEOMETRY_MODES:
             raise UserError(f"unknown geometry {self.geometry!r}; use {' or '.join(GEOMETRY_MODES)}")
         if self.messages not in ("type", "subtype"):
             raise UserError(f"messages must be 'type' or 'subtype', got {self.messages!r}")
         if self.messages == "subtype" and self.edge_arity == EDGE_ARITY:
             self.edge_arity = dict(SUBTYPE_EDGE_ARITY)
+
+    def _check_values(self) -> None:
+        """A one-line UserError for a field of the wrong type or out of range (NaN, inf, lr <= 0, ...)."""
+        for name, lo in _INT_MIN.items():
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < lo:
+                raise UserError(f"training option {name}: expected an integer >= {lo}, got {v!r}")
+        for name, (lo, open_lo, hi) in _REAL_RANGE.items():
+            v = getattr(self, name)
+            if name == "infeasible_weight" and v is None:
+                continue
+            ok = (not isinstance(v, bool) and isinstance(v, numbers.Real) and math.isfinite(v)
+                  and (v > lo if open_lo else v >= lo) and (hi is None or v < hi))
+            if not ok:
+                rng = f"{'>' if open_lo else '>='} {lo:g}" + (f" and < {hi:g}" if hi is not None else "")
+                raise UserError(f"training option {name}: expected a finite number {rng}, got {v!r}")
+        for name in ("model", "messages", "geometry", "augment", "device"):
+            if not isinstance(getattr(self, name), str):
+                raise UserError(f"training option {name}: expected a string, got {getattr(self, name)!r}")
+        if not isinstance(self.residual, bool):
+            raise UserError(f"training option residual: expected true or false, got {self.residual!r}")
+        if not isinstance(self.edge_arity, dict):
+            raise UserError(f"training option edge_arity: expected an object, got {self.edge_arity!r}")
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "TrainConfig":

@@ -3,7 +3,9 @@
 :class:`FNLPDataset` yields one :class:`Graph` per NLP; :func:`collate_graphs` packs a list of them
 into a :class:`GraphBatch` (disjoint union, PyG style: a ``batch`` vector maps each variable to its
 graph).  Use ``DataLoader(ds, batch_size=..., collate_fn=collate_graphs)``.  The HDF5 file is
-opened lazily in each process, so ``num_workers > 0`` is safe.
+opened lazily in each process, so ``num_workers > 0`` is safe.  A cache inside a dataset folder (one
+with a ``manifest.json``) is verified against the manifest first
+(:func:`fnlp_bench.data.verify_dataset`: sha256, listed, counts).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from fnlp_bench.data import SCHEMA_VERSION
+from fnlp_bench.data import MANIFEST_NAME, SCHEMA_VERSION, verify_dataset
 from fnlp_bench.errors import UserError
 
 __all__ = ["Graph", "GraphBatch", "FNLPDataset", "collate_graphs"]
@@ -93,6 +95,10 @@ class FNLPDataset(Dataset):
         self.by_subtype = by_subtype
         if not self.path.is_file():
             raise UserError(f"HDF5 cache {self.path} not found; write it with fnlp-bench generate")
+        if (self.path.parent / MANIFEST_NAME).exists():  # a dataset folder's cache: verified like every reader
+            if self.path.name not in verify_dataset(self.path.parent):
+                raise UserError(f"file {self.path} is not listed in {self.path.parent / MANIFEST_NAME}; it is not "
+                                f"part of the dataset: delete it, or rerun fnlp-bench generate into a fresh --out")
         try:
             with h5py.File(self.path, "r") as f:
                 v = f.attrs.get("schema_version")

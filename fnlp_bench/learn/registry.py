@@ -17,6 +17,7 @@ from fnlp_bench.errors import UserError, suggest
 from fnlp_bench.learn.encodings import MAX_ACTIONS
 from fnlp_bench.learn.gnn import GNN
 from fnlp_bench.learn.mlp import MLP, MLPSeq
+from fnlp_bench.learn.rule import RuleModel
 
 __all__ = ["MODELS", "MODEL_NAMES", "model_key", "build_model"]
 
@@ -42,9 +43,15 @@ def _build_mlp_seq(cfg: Mapping[str, Any]) -> nn.Module:
                   max_actions=_get(cfg, "max_actions", MAX_ACTIONS), dropout=_get(cfg, "dropout", 0.0))
 
 
-#: the models by name (table order): a builder from a mapping of ``TrainConfig`` fields
+def _build_rule(cfg: Mapping[str, Any]) -> nn.Module:
+    return RuleModel()  # the chosen rule is a buffer: fit_rule sets it, model.pt restores it
+
+
+#: the models by name (table order): a builder from a mapping of ``TrainConfig`` fields.  ``rule``
+#: is the symbolic baseline (:mod:`fnlp_bench.learn.rule`): it reads the MLP inputs and is
+#: "trained" by choosing a rule on the validation part, not by gradient steps
 MODELS: dict[str, Callable[[Mapping[str, Any]], nn.Module]] = {
-    "gnn": _build_gnn, "mlp": _build_mlp, "mlp-seq": _build_mlp_seq}
+    "gnn": _build_gnn, "mlp": _build_mlp, "mlp-seq": _build_mlp_seq, "rule": _build_rule}
 MODEL_NAMES = tuple(MODELS)
 
 
@@ -57,7 +64,7 @@ def model_key(name: str) -> str:
 
 
 def build_model(name: str, config: Any = None) -> nn.Module:
-    """``gnn`` / ``mlp`` / ``mlp-seq`` from a :class:`fnlp_bench.learn.config.TrainConfig` or a mapping of its fields.
+    """``gnn`` / ``mlp`` / ``mlp-seq`` / ``rule`` from a :class:`fnlp_bench.learn.config.TrainConfig` or a mapping of its fields.
 
     Reads ``hidden``, ``rounds``, ``layers``, ``dropout``, ``residual``, ``max_actions``,
     ``edge_arity`` and ``geometry`` when present (defaults otherwise).  Unknown names raise ``UserError``.

@@ -27,12 +27,15 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from fnlp_bench.data import dataset_checksum
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn.augment import AUGMENTATIONS, NEEDS_SUB_NLP_INFO
-from fnlp_bench.learn.checkpoint import save_run
+from fnlp_bench.learn.checkpoint import prepare_run_dir, save_run
 from fnlp_bench.learn.config import TrainConfig
 from fnlp_bench.learn.layers import count_parameters
+from fnlp_bench.learn.provenance import code_version
 from fnlp_bench.learn.registry import build_model, model_key
+from fnlp_bench.learn.rule import fit_rule
 from fnlp_bench.learn.sources import forward, load_source, split_train_val, to_device
 
 __all__ = ["train", "weighted_bce"]
@@ -76,13 +79,17 @@ def _log(msg: str) -> None:
 
 
 def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progress: bool = True,
-          on_epoch: Callable[[dict], None] | None = None) -> dict:
+          on_epoch: Callable[[dict], None] | None = None, overwrite: bool = False) -> dict:
     """Train ``config.model`` on ``data_dir``'s train split; write ``model.pt``, ``config.json``, ``metrics.json``.
 
     Returns ``{"model", "params", "train_time_s", "epochs_run", "best_epoch", "infeasible_weight",
     "n_train_nlps", "n_val_nlps", "best": {val metrics at best epoch}, "history": [per epoch:
     epoch, train_loss, val_loss, val_acc_feasible, val_acc_infeasible, val_balanced_acc, time_s],
-    "out_dir"}``.  The saved weights are those of the best validation epoch (highest balanced
+    "out_dir", "data_dir", "data_checksum" (:func:`fnlp_bench.data.dataset_checksum` of ``data_dir``:
+    the run's dataset, which :func:`~fnlp_bench.learn.checkpoint.check_run_data` compares before it is
+    scored), "config"}``.  ``out_dir`` must be absent or empty, or a run folder with ``overwrite``:
+    it is then cleared just before training starts (after the config and data are checked).
+    The saved weights are those of the best validation epoch (highest balanced
     accuracy ``(acc_feasible + acc_infeasible) / 2``, ties to lower validation loss; the lowest
     validation loss if the validation part holds only one class; the last epoch if there is no
     validation part).  ``patience`` counts epochs since the best one.
@@ -96,6 +103,7 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
         config = TrainConfig.from_dict(config)
     config.model = model_key(config.model)  # name check before any work
     data_dir, out_dir = Path(data_dir), Path(out_dir)
+    prepare_run_dir(out_dir, overwrite, clear=False)  # refuse a non-empty --out before any work
     if config.threads:
         torch.set_num_threads(int(config.threads))
     torch.manual_seed(config.seed)
@@ -103,9 +111,18 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
     rng = np.random.default_rng(config.seed)
 
     source = load_source(config, data_dir, "train")
+    data_sha = dataset_checksum(data_dir)
     tr_idx, va_idx = split_train_val(source, data_dir)
     if not tr_idx:
         raise UserError(f"{data_dir}: the train split has no NLPs to train on")
+    if config.model == "rule":  # no gradient steps: the rule is chosen on the validation part
+        model, result = fit_rule(source, va_idx, len(tr_idx))
+        prepare_run_dir(out_dir, overwrite)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        result.update(out_dir=str(out_dir), data_dir=str(data_dir), data_checksum=data_sha, code=code_version(),
+                      config=config.to_dict())
+        save_run(out_dir, model, config, result)
+        return result
     ys = torch.cat([source.labels(i) for i in tr_idx])
     n1, n0 = int((ys >= 0.5).sum()), int((ys < 0.5).sum())
     w0 = float(config.infeasible_weight) if config.infeasible_weight is not None else (n1 / n0 if n0 else 1.0)
@@ -125,6 +142,7 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
 
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    prepare_run_dir(out_dir, overwrite)
     out_dir.mkdir(parents=True, exist_ok=True)
 
     history, best_state, best_key, best_epoch, best_val = [], None, None, 0, {}
@@ -180,6 +198,7 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
         "epochs_run": len(history), "best_epoch": best_epoch, "infeasible_weight": w0,
         "n_train_nlps": len(tr_idx), "n_val_nlps": len(va_idx), "n_train_variables": {"feasible": n1, "infeasible": n0},
         "best": best_val, "history": history, "out_dir": str(out_dir), "data_dir": str(data_dir),
+        "data_checksum": data_sha, "code": code_version(),
         "config": config.to_dict(),
     }
     save_run(out_dir, model, config, result)

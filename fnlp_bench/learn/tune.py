@@ -215,7 +215,7 @@ def tune(model: str, data_dir: Path | str, trials: int, storage: str | None = No
 
         run_dir = out / f"trial-{trial.number:04d}"
         try:
-            res = train(cfg, data_dir, run_dir, progress=False,
+            res = train(cfg, data_dir, run_dir, progress=False, overwrite=True,  # trial numbers are the study's
                         on_epoch=pruning_hook(trial, show if progress else None))
         except optuna.TrialPruned:
             if run_dir.is_dir() and not any(run_dir.iterdir()):

@@ -42,6 +42,16 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
     parents = [dict(s.parents) for s in states]
     bases = {r.name: rb.base_transform(r.x, r.y, r.z, r.yaw) for r in scene.robots}
 
+    # the grasp mode of every held object at every keyframe (set by a pick / the handover's receiver)
+    modes: list[dict[str, str]] = [{}]
+    for act in actions:
+        m = dict(modes[-1])
+        if act.kind == "place":
+            m.pop(act.obj, None)
+        else:
+            m[act.obj] = act.grasp
+        modes.append(m)
+
     # when does each object leave its start mode?
     first_move = {o: T + 1 for o in objects}
     for t, act in enumerate(actions, start=1):
@@ -71,12 +81,12 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
             variables.append(Variable(vname("A", o, t), "A", 4, t, o, "abs"))
             variables.append(Variable(vname("a", o, t), "a", 4, t, o, obj_cls(o, t)))
 
-    def frame_of(parent: str, t: int, args: list[str]) -> Frame:
+    def frame_of(parent: str, t: int, args: list[str], mode: str | None = None) -> Frame:
         if scene.is_table(parent):
             return _table_frame(scene, parent)
         if scene.is_robot(parent):
             args.append(vname("q", parent, t))
-            return Frame("gripper", len(args) - 1, None, parent)
+            return Frame("gripper", len(args) - 1, None, parent, mode)
         args.append(vname("A", parent, t))
         return Frame("object", len(args) - 1, None, parent)
 
@@ -93,7 +103,7 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
             if cls == "rel_ref":
                 cons.append(ref.start(a_t, start))
             elif cls == "rel_grasp":
-                cons.append(grasp.grasp(a_t, obj.size))
+                cons.append(grasp.grasp(a_t, obj.size, modes[t][o]))
             else:
                 cons.append(pos.pos(a_t, scene, obj, parents[t][o], cls))
             if t >= 1:
@@ -103,13 +113,13 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
                     cons.append(Constraint("Equal", (a_prev, a_t), 4, 0))
                 else:
                     args = [a_prev, a_t]
-                    old = frame_of(parents[t - 1][o], t, args)
-                    new = frame_of(parents[t][o], t, args)
+                    old = frame_of(parents[t - 1][o], t, args, modes[t - 1].get(o))
+                    new = frame_of(parents[t][o], t, args, modes[t].get(o))
                     grip_old = old.kind == "gripper"  # + upright rows of the releasing gripper
                     cons.append(Constraint("Kin", tuple(args), 6 if grip_old else 4, 1 if grip_old else 0, act.kind,
                                            {"old": old, "new": new}))
             args = [vname("A", o, t), a_t]
-            fr = frame_of(parents[t][o], t, args)
+            fr = frame_of(parents[t][o], t, args, modes[t].get(o))
             grip = fr.kind == "gripper"  # + 2 upright rows (eq) and 1 downward row (ineq)
             cons.append(Constraint("PoseDiff", tuple(args), 6 if grip else 4, 1 if grip else 0,
                                    fr.kind, {"frame": fr}))
@@ -165,6 +175,7 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
 
     nlp = FactoredNLP(scene, actions, variables, cons, bounds, bases)
     nlp._parents = parents
+    nlp._grasp_modes = modes
     nlp._first_move = first_move
     if x0:
         nlp.x0 = initial_values(nlp)

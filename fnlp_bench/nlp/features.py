@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+#: the non-default grasp modes, one-hot in a ``rel_grasp`` variable's geometry slots 3..5
+GRASP_MODE_SLOTS = ("flip", "side", "side-flip")
 VARIABLE_CLASSES = ("robot", "rel_ref", "abs", "rel_grasp", "rel_table", "rel_object")
 #: one-hot class index + 11 geometry slots; see :func:`node_features`
 FEATURE_DIM = len(VARIABLE_CLASSES) + 11
@@ -28,7 +30,8 @@ def node_features(nlp) -> np.ndarray:
       home, keyframe 0 only);
     * ``rel_ref``: start pose of the object in the world ``(x, y, z, cos, sin)`` and its size;
     * ``abs``: object size ``(sx, sy, sz)``;
-    * ``rel_grasp``: object size (what the ``Grasp`` constraint depends on);
+    * ``rel_grasp``: object size and the grasp mode, one-hot over ``flip``, ``side``, ``side-flip``
+      (all zero for ``top``; what the ``Grasp`` constraint depends on);
     * ``rel_table``: object size, support top pose ``(x, y, z, cos, sin)`` and support size;
     * ``rel_object``: object size and support-object size.
     """
@@ -51,7 +54,11 @@ def _geometry_feature(nlp, v) -> np.ndarray:
         g[:8] = [x, y, zz, np.cos(yaw), np.sin(yaw), *o.size]
         return g
     g[:3] = o.size
-    if v.cls == "rel_table":
+    if v.cls == "rel_grasp":
+        mode = nlp._grasp_modes[v.t][v.entity]
+        if mode in GRASP_MODE_SLOTS:
+            g[3 + GRASP_MODE_SLOTS.index(mode)] = 1.0
+    elif v.cls == "rel_table":
         sup = nlp.scene.table(nlp.parent_of(v))
         g[3:11] = [sup.x, sup.y, sup.top_z, np.cos(sup.yaw), np.sin(sup.yaw), *sup.size]
     elif v.cls == "rel_object":

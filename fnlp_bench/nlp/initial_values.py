@@ -10,9 +10,9 @@ action sequence symbolically:
 * a place on a pad or an object puts the object's centre over the support's centre, a place on the
   main table puts it straight below where the gripper holds it, keeping its world yaw;
 * a handover happens at the midpoint of the two shoulders, at shoulder height, the object's long
-  axis along the line between the robots;
+  axis along the line between the robots (a side grasp's end of the object turned towards its robot);
 * for every acting robot, the joint angles come from a batched damped-least-squares inverse
-  kinematics of the required top-grasp frame (position, vertical grasp axis and yaw), started from
+  kinematics of the required grasp frame of the grasp mode (position, upright under the mode, yaw), started from
   several starts (the home pose with joint 1 aimed at the target, and random configurations);
   robots that neither act nor hold anything return to the home pose, holding robots keep theirs.
 
@@ -28,23 +28,23 @@ from fnlp_bench.core import robot as rb
 from fnlp_bench.nlp.constraints import grasp_box, pos_box
 from fnlp_bench.nlp.graph import vname
 
-_FLIP = np.diag([1.0, -1.0, -1.0])
-
-
-def _target_rotation(theta: float) -> np.ndarray:
-    return geo.rotz(theta) @ _FLIP
+def _target_rotation(theta: float, mode: str = geo.DEFAULT_GRASP) -> np.ndarray:
+    """The grasp frame ``R_G`` whose mode frame ``M = R_G C_mode`` is ``Rz(theta)``: ``Rz(theta) C^T``."""
+    C = geo.grasp_frame_matrix(np.eye(3), mode)
+    return geo.rotz(theta) @ C.T
 
 
 def ik_top_grasp(base: np.ndarray, p_target: np.ndarray, theta: float, rng: np.random.Generator,
-                 n_starts: int = 8, iters: int = 80, q_prev: np.ndarray | None = None
-                 ) -> tuple[np.ndarray, float]:
-    """Joint angles placing the grasp frame at ``p_target`` (world, m) pointing down with yaw ``theta``.
+                 n_starts: int = 8, iters: int = 80, q_prev: np.ndarray | None = None,
+                 mode: str = geo.DEFAULT_GRASP) -> tuple[np.ndarray, float]:
+    """Joint angles placing the grasp frame at ``p_target`` (world, m), upright under grasp ``mode``
+    (top: pointing down) with mode-frame yaw ``theta``.
 
     Batched damped least squares over ``n_starts`` starts, joint limits enforced by clipping.
     Returns ``(q, error)`` with ``error`` = position error (m) + Frobenius distance of the rotations, of the best
     start; ``q`` is returned even when the target is out of reach (it is then the closest found).
     """
-    Rt = _target_rotation(theta)
+    Rt = _target_rotation(theta, mode)
     lo, hi = rb.JOINT_LOWER, rb.JOINT_UPPER
     local = np.linalg.solve(base, np.append(p_target, 1.0))[:3]
     aim = np.arctan2(local[1], local[0])
@@ -117,9 +117,12 @@ def initial_values(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
             return np.array([t.x, t.y, t.top_z, t.yaw])
         return pose_cur[s]
 
-    def grasp_rel(o: str, robot: str, pose: np.ndarray) -> np.ndarray:
-        lo, hi = grasp_box(scene.object(o).size)
+    def grasp_rel(o: str, robot: str, pose: np.ndarray, mode: str = geo.DEFAULT_GRASP) -> np.ndarray:
+        lo, hi = grasp_box(scene.object(o).size, mode)
         a = 0.5 * (lo + hi)
+        if geo.grasp_family(mode) == "side":  # grasp as high as allowed (clear of the support)
+            a[2] = lo[2]
+            return a
         theta = pose[3] - a[3]
         u = geo.rotz(theta)[:3, 0]
         a[0] = np.clip(u @ (pose[:3] - shoulders[robot]), lo[0], hi[0])
@@ -129,18 +132,18 @@ def initial_values(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
         theta = pose[3] - a[3]
         return pose[:3] - geo.rotz(theta) @ a[:3], theta
 
-    def solve_ik(robot: str, pose: np.ndarray, a: np.ndarray, t: int) -> None:
+    def solve_ik(robot: str, pose: np.ndarray, a: np.ndarray, t: int, mode: str) -> None:
         p, theta = gripper_target(pose, a)
-        q, err = ik_top_grasp(nlp.bases[robot], p, theta, rng, q_prev=q_cur[robot])
+        q, err = ik_top_grasp(nlp.bases[robot], p, theta, rng, q_prev=q_cur[robot], mode=mode)
         q_cur[robot] = q
         ik_error[vname("q", robot, t)] = err
 
-    def solve_ik_candidates(robot: str, cands: list[tuple[np.ndarray, np.ndarray]], t: int) -> int:
+    def solve_ik_candidates(robot: str, cands: list[tuple[np.ndarray, np.ndarray]], t: int, mode: str) -> int:
         """IK for each (object pose, grasp rel) candidate in order; keep the first that converges."""
         best = None
         for k, (pose, a) in enumerate(cands):
             p, theta = gripper_target(pose, a)
-            q, err = ik_top_grasp(nlp.bases[robot], p, theta, rng, q_prev=q_cur[robot])
+            q, err = ik_top_grasp(nlp.bases[robot], p, theta, rng, q_prev=q_cur[robot], mode=mode)
             if best is None or err < best[1]:
                 best = (q, err, k)
             if err < 1e-4:
@@ -158,6 +161,7 @@ def initial_values(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
 
     record(0)
     holding = {r: None for r in robots}
+    mode_cur: dict[str, str] = {}  # grasp mode of every held object
     for t, act in enumerate(nlp.actions, start=1):
         o = act.obj
         # robots that neither act nor hold anything go back home (out of the way)
@@ -165,14 +169,16 @@ def initial_values(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
             if r not in act.robots and holding[r] is None:
                 q_cur[r] = rb.HOME.copy()
         if act.kind == "pick":
-            a = grasp_rel(o, act.robot, pose_cur[o])
-            lo, hi = grasp_box(scene.object(o).size)
+            mode_cur[o] = act.grasp
+            a = grasp_rel(o, act.robot, pose_cur[o], act.grasp)
+            lo, hi = grasp_box(scene.object(o).size, act.grasp)
             alts = [a]
-            for ax in (0.0, lo[0], hi[0]):
-                b = a.copy()
-                b[0] = ax
-                alts.append(b)
-            k = solve_ik_candidates(act.robot, [(pose_cur[o], b) for b in alts], t)
+            if geo.grasp_family(act.grasp) == "top":
+                for ax in (0.0, lo[0], hi[0]):
+                    b = a.copy()
+                    b[0] = ax
+                    alts.append(b)
+            k = solve_ik_candidates(act.robot, [(pose_cur[o], b) for b in alts], t, act.grasp)
             rel_cur[o] = alts[k]
         elif act.kind == "place":
             obj = scene.object(o)
@@ -200,25 +206,31 @@ def initial_values(nlp, rng_seed: int = 0) -> dict[str, np.ndarray]:
                     r2[3] = geo.wrap(heading + off + rel_cur[o][3] - S[3])
                     rels.append(r2)
             cands = [(geo.compose(S, r_)[0], rel_cur[o]) for r_ in rels]
-            k = solve_ik_candidates(act.robot, cands, t)
+            k = solve_ik_candidates(act.robot, cands, t, mode_cur.pop(o, geo.DEFAULT_GRASP))
             pose_cur[o] = cands[k][0]
             rel_cur[o] = rels[k]
         elif act.kind == "handover":
             r, w = act.robot, act.target
             mid = 0.5 * (shoulders[r] + shoulders[w])
             d = shoulders[w] - shoulders[r]
-            yaw = np.arctan2(d[1], d[0]) - np.pi / 2
+            yaw = np.arctan2(d[1], d[0]) - np.pi / 2  # the object's +y axis points from r to w
+            m_r, m_w = mode_cur.get(o, geo.DEFAULT_GRASP), act.grasp
+            # a side grasp holds one end of the object: turn that end towards its robot
+            if m_w == "side-flip" or (m_w not in ("side", "side-flip") and m_r == "side"):
+                yaw += np.pi
             new_pose = np.array([mid[0], mid[1], mid[2], yaw])
             # keep the giver's grasp, choose the receiver's grasp offset
-            solve_ik(r, new_pose, rel_cur[o], t)
-            a_w = grasp_rel(o, w, new_pose)
-            if abs(a_w[0] - rel_cur[o][0]) < 0.04:
+            solve_ik(r, new_pose, rel_cur[o], t, m_r)
+            a_w = grasp_rel(o, w, new_pose, m_w)
+            if (geo.grasp_family(m_w) == "top" and geo.grasp_family(m_r) == "top"
+                    and abs(a_w[0] - rel_cur[o][0]) < 0.04):
                 a_w[0] = -np.sign(rel_cur[o][0] or 1.0) * abs(a_w[0] if abs(a_w[0]) > 0.02 else 0.04)
-                lo, hi = grasp_box(scene.object(o).size)
+                lo, hi = grasp_box(scene.object(o).size, m_w)
                 a_w[0] = np.clip(a_w[0], lo[0], hi[0])
-            solve_ik(w, new_pose, a_w, t)
+            solve_ik(w, new_pose, a_w, t, m_w)
             pose_cur[o] = new_pose
             rel_cur[o] = a_w
+            mode_cur[o] = m_w
         if act.kind == "pick":
             holding[act.robot] = o
         elif act.kind == "place":

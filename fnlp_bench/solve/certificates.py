@@ -49,17 +49,22 @@ def reach_certificate(rp) -> str | None:
     pose) of the box of possible object centres.  Two sound bounds are used:
 
     * always: ``|p_G - shoulder| <= MAX_REACH`` (sum of link segment lengths);
-    * when the subgraph also holds the gripper's ``PoseDiff`` at that keyframe (so the grasp
-      axis is vertical): the wrist point ``W = p_G + 0.212 e_z`` (origin of PyBullet link 6)
+    * when the subgraph also holds the gripper's ``PoseDiff`` at that keyframe with a top-family grasp
+      mode (``top``, ``flip``: the grasp axis is vertical; not for side grasps): the wrist point ``W = p_G + 0.212 e_z`` (origin of PyBullet link 6)
       satisfies ``|W - shoulder| <= WRIST_REACH``.
 
     For a handover (grippers on both sides), the two shoulders can be at most
     ``2 MAX_REACH + rho_1 + rho_2`` apart.
     """
-    upright = {c.variables[2] for c in rp.rows if c.type == "PoseDiff" and c.subtype == "gripper"}
-    upright |= {c.variables[2] for c in rp._const_rows if c.type == "PoseDiff" and c.subtype == "gripper"}
+    # configurations whose grasp z axis is pinned to -e_z: a top-family grasp's upright rows (a side
+    # grasp's rows pin its x axis instead, and the wrist bound does not apply to it)
+    def top(frame) -> bool:
+        return geo.grasp_family(frame.mode) == "top"
+
+    upright = {c.variables[2] for c in rp.rows + rp._const_rows
+               if c.type == "PoseDiff" and c.subtype == "gripper" and top(c.params["frame"])}
     for c in rp.rows + rp._const_rows:
-        if c.type == "Kin" and c.params["old"].kind == "gripper":
+        if c.type == "Kin" and c.params["old"].kind == "gripper" and top(c.params["old"]):
             upright.add(c.variables[c.params["old"].arg])
     const_vals = None
     for c in rp.rows:

@@ -6,7 +6,9 @@ re-checks a witness with PyBullet's own machinery, which shares none of that cod
 * grasp frames come from ``getLinkState(robot, 11, computeForwardKinematics=1)`` (link frame of
   ``panda_grasptarget``).  For each ``PoseDiff`` with a gripper parent in the subgraph, the held
   object's absolute pose ``A`` of the witness must equal the PyBullet grasp frame composed with the
-  relative pose ``a`` (position error ≤ ``FRAME_TOL`` m) and the grasp z axis must be vertical;
+  relative pose ``a`` under the grasp mode of the frame (``M = R_G C_mode``, position error ≤
+  ``FRAME_TOL`` m), and the mode's down axis (top grasps: the grasp z axis; side grasps: minus the
+  grasp x axis) must point straight down, so the held object stands upright;
 * for every ``Collision`` constraint of the subgraph, PyBullet's ``getClosestPoints`` distance on
   the real meshes (robot links, boxes) must be ≥ ``-DISTANCE_TOL`` m.  As in the NLP, a robot's
   base links are not checked against the table it stands on, and hand/finger links of two robots
@@ -85,13 +87,17 @@ def check_witness(nlp: FactoredNLP, witness: dict[str, np.ndarray], subset: Iter
                     A, a, qn = c.variables
                     robot = nlp.variable(qn).entity
                     p, R = world.grasp_frame(robot)
-                    M = R * np.array([1.0, -1.0, -1.0])
+                    mode = c.params["frame"].mode
+                    M = geo.grasp_frame_matrix(R, mode)  # R_G C_mode (top: R_G diag(1, -1, -1))
                     pos = p + M @ witness[a][:3]
-                    yaw = np.arctan2(R[1, 0], R[0, 0]) + witness[a][3]
+                    ycol, ysign, dcol, dsign = geo.grasp_columns(mode)  # top: x_G's heading, z_G down
+                    yaw = np.arctan2(ysign * R[1, ycol], ysign * R[0, ycol]) + witness[a][3]
+                    down = dsign * R[:, dcol]
                     err = max(float(np.max(np.abs(pos - witness[A][:3]))), abs(float(geo.wrap(yaw - witness[A][3]))),
-                              float(np.max(np.abs(R[:2, 2]))))
-                    if R[2, 2] > -0.5:  # grasp z axis must point down
-                        rep.failures.append(f"keyframe {t}: {robot} grasp axis does not point down for {A}")
+                              float(np.max(np.abs(down[:2]))))
+                    if down[2] > -0.5:  # the mode's down axis (top: the grasp z axis) must point down
+                        what = "grasp axis" if mode == geo.DEFAULT_GRASP else f"{mode} grasp's down axis"
+                        rep.failures.append(f"keyframe {t}: {robot} {what} does not point down for {A}")
                     rep.n_frames += 1
                     rep.max_frame_error = max(rep.max_frame_error, err)
                     if err > FRAME_TOL:

@@ -350,13 +350,13 @@ class Reduction:
                     vals[name] = geo.compose(vals[par], a)[0]
                 else:
                     k = kins[par]
-                    vals[name] = geo.gripper_frame_pose_value(k.p, k.R, a)
+                    vals[name] = geo.gripper_frame_pose_value(k.p, k.R, a, P)
                 continue
             if kind == "object":
                 pose, Jp_, Jr = geo.compose(vals[par], a)
             else:
                 k = kins[par]
-                pose, Jp_, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, a)
+                pose, Jp_, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, a, P)
                 gposes[(par, a_name)] = (pose, Jp_, Jr)  # Kin rows at this keyframe reuse it
             vals[name] = pose
             D = Jr @ jacs[a_name]
@@ -397,7 +397,7 @@ class Reduction:
                 P, R, Jr = table_frame_constants(frame.pose)
                 adef.append((name, None, "table", c.variables[1], Jr, P, R))
             else:
-                adef.append((name, None, frame.kind, c.variables[1], c.variables[frame.arg], None, None))
+                adef.append((name, None, frame.kind, c.variables[1], c.variables[frame.arg], frame.mode, None))  # P: grasp mode
         qn = self._q_names
         # robot_kins is batch-invariant below 32 configurations (_spheres_from_frames switches
         # algorithm at 32): split off the constant ones only then

@@ -110,7 +110,7 @@ class ReducedProblem(Reduction):
                     J = np.zeros((3, self.n_free))
                     J += Jq @ jacs[q]
                 else:
-                    h = np.concatenate(geo.upright_values(kins[q].R))
+                    h = np.concatenate(geo.upright_values(kins[q].R, c.params["frame"].mode))
                 ne = 2
             elif not with_jac:
                 h = c.residual(self._args(c, vals, kins))

@@ -27,6 +27,11 @@ a prefix judged infeasible ends the solve with an infeasible verdict (monotonici
 subgraph spans one keyframe restart 1 is ``x0`` with joint noise σ = 0.3 rad and random relative
 poses within their bounds.  2, 3 = ``x0`` with joint noise σ = 0.6 rad and random relative poses;
 ≥ 4 = random joint angles within limits.  Before solving, sound necessary conditions (reach bounds) may certify infeasibility.
+
+Cost: SLSQP's subproblem is dense, (rows x free scalars), about 18 x 18 per action, so one iteration
+costs O(length^3); this, not the reduction, is what bounds sequences to ``core.limits.MAX_ACTIONS``
+and the problem to ``core.limits.MAX_SOLVER_CELLS`` (free scalars x rows; a one-line UserError
+before SLSQP runs; measurements in ``docs/scene.md``, "Workspace").
 """
 
 from __future__ import annotations
@@ -38,6 +43,7 @@ from typing import Iterable
 import numpy as np
 from scipy.optimize import minimize
 
+from fnlp_bench.core.limits import check_solver_size
 from fnlp_bench.nlp import FactoredNLP
 from fnlp_bench.solve.certificates import constant_rows_violation, reach_certificate
 from fnlp_bench.solve.rows import ReducedProblem
@@ -159,6 +165,7 @@ def solve(nlp: FactoredNLP, subset: Iterable[str] | None = None, *, restarts: in
         if reason:
             return result(False, None, np.inf, 0, 0, reason, "certified")
 
+    check_solver_size(rp.n_free, rp.n_eq + rp.n_in)  # after the certificates, which need no SLSQP
     base_values = dict(nlp.x0)
     if warm_start:
         base_values.update(warm_start)

@@ -8,6 +8,7 @@ an ETA, Table III's per-NLP lines moved off stdout, the report's file count.
 from __future__ import annotations
 
 import importlib
+import json
 
 import pytest
 
@@ -29,10 +30,11 @@ def fakes(monkeypatch):
                 progress(done, 3)
         (out / "manifest.json").write_text("{}")
 
-    def train(config, data, run, progress):
+    def train(config, data, run, progress, overwrite=False):
         seen["trained"].append((config.model, config.seed))
         run.mkdir(parents=True, exist_ok=True)
         (run / "model.pt").write_bytes(b"")
+        (run / "metrics.json").write_text(json.dumps({"data_checksum": "d" * 64}))  # trained on this data
 
     def run_table3(run, data, splits, n, progress):
         print("[table3] train tiny-000 GNN+g1: 3 solves")  # the real one prints its progress to stdout
@@ -54,25 +56,25 @@ def test_every_stage_reports_progress_on_stderr(tmp_path, fakes, capsys):
     err = cap.err
     assert callable(fakes["progress"]) and "3/3" in err and "shard" in err  # generate's bar, passed through
     n = len(fakes["trained"])
-    assert n == 6  # 3 models x the tiny plan's 2 seeds
-    assert "train gnn seed 0 (1/6, ETA unknown)" in err
-    assert "train gnn seed 1 (2/6, ETA " in err and "train mlp-seq seed 1 (6/6, ETA " in err
-    assert "evaluate mlp seed 1" in err and "6 runs trained and evaluated in 0 s" in err
+    assert n == 8  # 4 models (GNN, MLP, MLP-SEQ, rule) x the tiny plan's 2 seeds
+    assert "train gnn seed 0 (1/8, ETA unknown)" in err
+    assert "train gnn seed 1 (2/8, ETA " in err and "train rule seed 1 (8/8, ETA " in err
+    assert "evaluate mlp seed 1" in err and "8 runs trained and evaluated in 0 s" in err
     assert "[table3] train tiny-000 GNN+g1" in err
     assert "report: 2 files in" in err
-    assert out["preset"] == "tiny-v1"
+    assert out["preset"] == "tiny-v2"
 
 
 def test_trained_runs_are_skipped_and_not_counted(tmp_path, fakes, capsys):
     reproduce("tiny", root=tmp_path, workers=1)
     capsys.readouterr()
-    (tmp_path / "runs" / "tiny-v1" / "mlp-seed1" / "model.pt").unlink()
+    (tmp_path / "runs" / "tiny-v2" / "mlp-seed1" / "model.pt").unlink()
     fakes["trained"].clear()
     reproduce("tiny", root=tmp_path, workers=1)
     err = capsys.readouterr().err
     assert fakes["trained"] == [("mlp", 1)]
     assert "dataset" in err and "complete, skipped" in err
-    assert "5 of 6 runs already trained, skipped" in err and "train mlp seed 1 (1/1, ETA unknown)" in err
+    assert "7 of 8 runs already trained, skipped" in err and "train mlp seed 1 (1/1, ETA unknown)" in err
 
 
 def test_no_progress_keeps_the_stage_lines_only(tmp_path, fakes, capsys):

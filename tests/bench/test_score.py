@@ -26,7 +26,7 @@ SCORED = list(SPLITS) + ["val"]
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """The tiny dataset (seed 0: its +Actions split holds an infeasible NLP; Train has none) and a 2-epoch GNN."""
+    """The tiny dataset (seed 0: Train, its test split and +Actions hold infeasible NLPs) and a 2-epoch GNN."""
     root = tmp_path_factory.mktemp("score")
     data, run = root / "data", root / "gnn"
     generate("tiny", list(SPLITS), data, seed=0, workers=1)
@@ -111,7 +111,7 @@ def test_cli_predict_score_report(tiny, evaluation, tmp_path, capsys):
         assert res["splits"][s]["table2"] == evaluation[s]["table2"]
     (rec,) = load_records(board)
     assert rec["model"] == "outside-gnn" and rec["who"] == "tests, a GNN" and rec["seed"] == 2
-    assert rec["dataset"]["preset"] == "tiny-v1" and rec["predictions"]["sha256"] == sha256_file(out)
+    assert rec["dataset"]["preset"] == "tiny-v2" and rec["predictions"]["sha256"] == sha256_file(out)
     assert rec["run_dir"] is None and res["record"].endswith(f"outside-gnn-seed2-{rec['dataset']['sha256'][:8]}.json")
     build_tables(board, board)  # the tables of fnlp-bench report (without its slow figures)
     table1 = (board / "table1.md").read_text()
@@ -201,10 +201,11 @@ def test_malformed_files(tiny, pred_file, tmp_path):
 
 def test_evaluator_knows_its_dataset(tiny, pred_file):
     data, _ = tiny
-    for name in ("quick", "quick-v5"):
+    for name in ("quick", "quick-v6"):
         ev = Evaluator(name)
-        assert ev.dataset == "quick-v5" and ev.splits == {"train": 480, "blocks": 64, "robots": 64, "actions": 64}
-        assert "quick-v5" in ev.expected_input_format and PREDICTIONS_FORMAT in ev.expected_input_format
+        assert ev.dataset == "quick-v6" and ev.splits == {"train": 480, "test": 192, "blocks": 192, "robots": 192,
+                                                          "actions": 192}
+        assert "quick-v6" in ev.expected_input_format and PREDICTIONS_FORMAT in ev.expected_input_format
         assert "p_feasible" in ev.expected_input_format and "FEASIBLE" in ev.expected_input_format
         assert "acc_infeasible" in ev.expected_output_format and "found_over_total" in ev.expected_output_format
     assert Evaluator(threshold=0.25).threshold == 0.25 and Evaluator().dataset is None
@@ -213,7 +214,7 @@ def test_evaluator_knows_its_dataset(tiny, pred_file):
     with pytest.raises(UserError, match="unknown preset 'quik'; did you mean 'quick'"):
         Evaluator("quik")
     preds = load_predictions(pred_file, data, ["blocks"])["blocks"]
-    with pytest.raises(UserError, match="holds dataset 'tiny-v1', this Evaluator scores 'quick-v5'"):
+    with pytest.raises(UserError, match="holds dataset 'tiny-v2', this Evaluator scores 'quick-v6'"):
         Evaluator("quick").evaluate_split(data, "blocks", preds)
     assert Evaluator("tiny").evaluate_split(data, "blocks", preds) == Evaluator().evaluate_split(data, "blocks", preds)
 
@@ -246,6 +247,6 @@ def test_outside_record_needs_a_name(tiny, evaluation, tmp_path):
 
 def test_default_leaderboard_folder(tiny, tmp_path):
     data, _ = tiny
-    assert default_leaderboard(data) == Path("leaderboard") / "tiny-v1"  # folder "data": the preset's name
-    (tmp_path / "tiny-v1-first3").symlink_to(data, target_is_directory=True)
-    assert default_leaderboard(tmp_path / "tiny-v1-first3") == Path("leaderboard") / "tiny-v1-first3"
+    assert default_leaderboard(data) == Path("leaderboard") / "tiny-v2"  # folder "data": the preset's name
+    (tmp_path / "tiny-v2-first3").symlink_to(data, target_is_directory=True)
+    assert default_leaderboard(tmp_path / "tiny-v2-first3") == Path("leaderboard") / "tiny-v2-first3"

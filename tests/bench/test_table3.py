@@ -37,7 +37,8 @@ def tiny(tmp_path_factory):
                 generate("tiny", ["train"], data, seed=seed, workers=1)
             train(TrainConfig(model="gnn", epochs=2), data, run, progress=False)
             return data, run, split
-    pytest.skip("no infeasible NLP found in the tiny preset")
+    pytest.fail("no infeasible NLP found in the tiny preset (seeds 4, 1, 0, 5, 2 of train, seed 0 of the "
+                "other splits): Table III has nothing to score; find a seed that has one and put it first")
 
 
 @pytest.fixture(scope="module")
@@ -50,12 +51,17 @@ def test_table3_normalised_by_gnn_g1(t3):
     assert t3["methods"] == ["GNN+g1", "GNN+g1 (paper)", "GNN+e", "Oracle", "Expert", "General 1", "General 2"]
     (split,) = [s for s in t3["table3"] if s != "all"]
     assert t3["splits"][split]["n"] == 1
-    assert t3["table3"][split]["GNN+g1"] == [1.0, 1.0]
-    assert t3["table3"]["all"]["GNN+g1"] == [1.0, 1.0]
     raw = t3["splits"][split]["methods"]
-    s, t = t3["table3"][split]["Oracle"]
-    assert s == pytest.approx(raw["Oracle"]["calls"] / raw["GNN+g1"]["calls"])
-    assert t == pytest.approx(raw["Oracle"]["time_s"] / raw["GNN+g1"]["time_s"])
+    base = raw["GNN+g1"]
+    assert base["calls"] > 0 and base["time_s"] > 0  # the normaliser: its own entry is 1 by construction
+    assert set(t3["table3"][split]) == set(t3["methods"])
+    for m in t3["methods"]:  # every entry is the method's raw cost over GNN+g1's
+        s, t = t3["table3"][split][m]
+        assert s == pytest.approx(raw[m]["calls"] / base["calls"]), m
+        assert t == pytest.approx(raw[m]["time_s"] / base["time_s"]), m
+    # the raw costs are those of the per-NLP rows (one NLP here)
+    for r in t3["per_nlp"]:
+        assert raw[r["method"]]["calls"] == pytest.approx(r["calls"]), r["method"]
 
 
 def test_table3_per_nlp_values(t3):

@@ -167,7 +167,7 @@ def test_train_takes_its_defaults_from_the_learn_config(monkeypatch, tmp_path):
     from fnlp_bench.cli import app
 
     seen = []
-    monkeypatch.setattr(learn, "train", lambda cfg, data, out, progress: seen.append((cfg, out)) or {"ok": 1})
+    monkeypatch.setattr(learn, "train", lambda cfg, data, out, progress, **kw: seen.append((cfg, out)) or {"ok": 1})
     monkeypatch.setattr(cli_learn, "check_data", lambda data: None)
     r = CliRunner().invoke(app, ["train", "--model", "mlp", "--data", str(tmp_path)])
     assert r.exit_code == 0, r.output

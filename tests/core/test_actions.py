@@ -43,7 +43,9 @@ def test_parse_errors(scene):
         parse_action("pik r0 b1")
     with pytest.raises(UserError, match="place takes 3 names, got 2; use 'place ROBOT OBJECT SUPPORT'"):
         parse_action("place r0 b1")
-    with pytest.raises(UserError, match="pick takes 2 names, got 3"):
+    with pytest.raises(UserError, match="pick takes 2 names, got 4"):
+        parse_action("pick r0 b1 b2 side")
+    with pytest.raises(UserError, match="unknown grasp mode 'table'"):
         parse_action("pick r0 b1 table")
     with pytest.raises(UserError, match="unknown object 'b9'; did you mean 'b0'"):
         parse_action("pick r0 b9", scene)
@@ -205,3 +207,21 @@ def test_valid_actions_initial(scene):
     assert places == {"table", "pad0", "pad1", "b1", "b2", "b3", "o0"}
     assert {a.target for a in va if a.kind == "handover"} == {"r1", "r2"}
     assert isinstance(s, SymbolicState)
+
+
+def test_grasp_modes_parse_and_round_trip(scene):
+    """An optional last token of pick / handover is the taking robot's grasp mode; none = top,
+    written as nothing, so old text parses and formats unchanged."""
+    assert parse_action("pick r0 b1") == Action("pick", "r0", "b1") == parse_action("pick r0 b1 top")
+    a = parse_action("pick r0 b1 side", scene)
+    assert a.grasp == "side" and str(a) == "pick r0 b1 side"
+    h = parse_action("handover r0 r1 b1 side-flip", scene)
+    assert (h.robot, h.target, h.obj, h.grasp) == ("r0", "r1", "b1", "side-flip")
+    assert str(h) == "handover r0 r1 b1 side-flip"
+    assert str(parse_action("handover r0 r1 b1 top")) == "handover r0 r1 b1"
+    with pytest.raises(UserError, match="unknown grasp mode 'sid'; did you mean 'side'"):
+        parse_action("pick r0 b1 sid")
+    with pytest.raises(UserError, match="place takes 3 names, got 4"):
+        parse_action("place r0 b1 pad0 side")
+    with pytest.raises(UserError, match="place takes no grasp mode"):
+        Action("place", "r0", "b1", "pad0", grasp="side")

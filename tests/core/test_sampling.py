@@ -60,7 +60,20 @@ def test_matched_presets_change_only_the_actions_split():
             assert a.to_dict()["splits"][split] == b.to_dict()["splits"][split]
         assert "handover_weight" not in a.to_dict()["splits"]["actions"]
         assert b.splits["actions"].handover_weight == pytest.approx(0.779995)
-    assert get_preset("quick").name == "quick-v5" and get_preset("paper").name == "paper-v2"
+    assert get_preset("quick").name == "quick-v6" and get_preset("paper").name == "paper-v3"
+
+
+def test_v6_presets_add_a_test_split_and_grasp_modes_only():
+    """quick-v6 / paper-v3 are quick-v5 / paper-v2 with a held-out ``test`` split (Train's spec),
+    test splits resized and the grasp-mode mix; nothing else in the splits' recipes moves."""
+    for old, new in (("quick-v5", "quick-v6"), ("paper-v2", "paper-v3")):
+        a, b = get_preset(old).to_dict()["splits"], get_preset(new).to_dict()["splits"]
+        assert set(b) == set(a) | {"test"}
+        assert {k: v for k, v in b["test"].items() if k != "n"} == {k: v for k, v in b["train"].items() if k != "n"}
+        for split in a:
+            strip = lambda d: {k: v for k, v in d.items() if k not in ("n", "grasp_modes")}  # noqa: E731
+            assert strip(a[split]) == strip(b[split])
+            assert "grasp_modes" not in a[split] and b[split]["grasp_modes"]
 
 
 #: random_sequence(scene, L, rng) for L = 5, 6, 8, 9 on random_scene(default_rng(5)), computed with
@@ -86,3 +99,27 @@ def test_uniform_weight_keeps_the_old_draws():
     rng.bit_generator.state = state
     other = [[str(a) for a in random_sequence(scene, L, rng, handover_weight=0.78)] for L in (5, 6, 8, 9)]
     assert other != _PINNED
+
+
+def test_grasp_mode_mix_changes_only_the_grasps():
+    """``grasp_modes=None`` is today's draw; a mix draws the modes after the sequence, so the
+    scene and the sequence stay the same and only picks / handovers get a mode from the mix."""
+    from dataclasses import replace
+
+    from fnlp_bench.core.sampling import instance
+    from fnlp_bench.errors import UserError
+
+    mix = {"pick": {"top": 1, "flip": 1}, "handover": {"side": 1, "side-flip": 1}}
+    seen = set()
+    for seed in range(30):
+        s0, a0 = instance(seed)
+        s1, a1 = instance(seed, grasp_modes=None)
+        assert s0 == s1 and a0 == a1 and all(a.grasp == "top" for a in a0)
+        s2, a2 = instance(seed, grasp_modes=mix)
+        assert s2 == s0 and [replace(a, grasp="top") for a in a2] == a0
+        for a in a2:
+            assert a.grasp in ({"top"} if a.kind == "place" else set(mix[a.kind]))
+            seen.add(a.grasp)
+    assert seen == {"top", "flip", "side", "side-flip"}
+    with pytest.raises(UserError, match="unknown grasp mode 'up'"):
+        instance(0, grasp_modes={"up": 1.0})

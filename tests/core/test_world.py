@@ -265,6 +265,8 @@ def test_render_command_scene_only_keyframe_labels_and_formats(tmp_path):
                            (("--out", str(tmp_path / "x.png"), "--format", "pdf"), "does not match --format pdf"),
                            (("--out", str(tmp_path / "x.png"), "--format", "gif"), "unknown image format 'gif'"),
                            (("--out", str(tmp_path / "x.jpg"),), "expected a .png, .pdf or .svg")):
-        r = render(*args)
-        assert isinstance(r.exception, UserError) and fragment in str(r.exception), (args, r.output)
+        r = render(*args)  # the CLI's one error handler: exit 2, one 'error: ...' line
+        assert r.exit_code == 2 and "error: " in r.output and fragment in r.output, (args, r.output)
+    r = render("--out", str(tmp_path / "x.png"), "--width", "100000", "--height", "100000")
+    assert r.exit_code == 2 and "render width 100000: expected 1..4096 pixels" in r.output, r.output
     assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(("k", "x"))) == ["k0.png"]

@@ -13,13 +13,14 @@ from fnlp_bench.data import (
 
 @pytest.fixture()
 def dataset(tmp_path: Path):
-    """Two train shards and one test shard, an HDF5 cache per split, and a manifest."""
+    """Two train shards and one test shard (the generator's layout, ``shards/{table}/``), an HDF5 cache
+    per split, and a manifest."""
     d = tmp_path / "ds"
     recs = {"train": make_fake_records(12, "train", seed=1), "test": make_fake_records(5, "test", seed=2)}
     files = {}
-    files |= write_shard(recs["train"][:7], d, "train-00000")
-    files |= write_shard(recs["train"][7:], d, "train-00001")
-    files |= write_shard(recs["test"], d, "test-00000")
+    for part, name in ((recs["train"][:7], "train-00000"), (recs["train"][7:], "train-00001"),
+                       (recs["test"], "test-00000")):
+        files |= {f"shards/{f}": h for f, h in write_shard(part, d / "shards", name).items()}
     for s in recs:
         files |= write_hdf5_cache(d, d / f"{s}.h5", split=s)
     stats = dataset_statistics(d)

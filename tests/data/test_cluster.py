@@ -100,7 +100,9 @@ def test_tcp_scheduler_gives_the_bytes_of_local_workers(tmp_path):
     a, b = tmp_path / "A", tmp_path / "B"
     data = sorted(p.relative_to(a).as_posix() for p in a.rglob("*")
                   if p.is_file() and p.name != "manifest.json" and not p.name.endswith(".done.json"))
-    assert "config.json" in data and "train.h5" in data
+    assert "config.json" in data and "train.h5" in data and "README.md" in data
+    assert "shards/variables/train-00001.parquet" in data and not any(f.startswith("shards/") and f.count("/") != 2
+                                                                      for f in data)
     assert sum(f.endswith(".parquet") for f in data) == 8  # 2 shards x 4 tables
     assert data == sorted(p.relative_to(b).as_posix() for p in b.rglob("*")
                           if p.is_file() and p.name != "manifest.json" and not p.name.endswith(".done.json"))

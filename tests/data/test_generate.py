@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -37,9 +38,12 @@ def reference(tmp_path_factory) -> Path:
 
 def test_registry_is_consistent():
     for name, p in PRESETS.items():
-        assert p.name == name and set(p.splits) == set(SPLITS)
+        # presets made before the held-out test split keep their four splits
+        assert p.name == name and set(SPLITS) - {"test"} <= set(p.splits) <= set(SPLITS)
         assert 0 < p.n_val() < p.splits["train"].n
-    assert get_preset("quick").name == "quick-v5"
+    assert get_preset("quick").name == "quick-v6" and "test" not in PRESETS["quick-v5"].splits
+    assert SPLITS.index("test") == 4  # appended: the older splits' instance seeds do not move
+    assert "grasp_modes" not in PRESETS["quick-v6"].to_dict()["splits"]["train"]
     assert get_preset("paper").splits["train"].n == 4800
     assert get_preset("paper").splits["actions"].length == (8, 10)
     assert get_preset("quick").splits["robots"].robots == 3
@@ -54,7 +58,7 @@ def test_registry_is_consistent():
 
 def test_instance_seeds_distinct_and_stable():
     seeds = {instance_seed(0, s, i) for s in SPLITS for i in range(200)}
-    assert len(seeds) == 800
+    assert len(seeds) == 200 * len(SPLITS)
     assert instance_seed(0, "train", 3) == instance_seed(0, "train", 3)
     assert instance_seed(0, "train", 3) != instance_seed(1, "train", 3)
 
@@ -118,8 +122,8 @@ def test_crash_between_shards_resumes_only_missing_work(reference, tmp_path):
     # the state a crash after shard 0 leaves: shard 1's marker and the manifest never written,
     # and a half-written temporary file lying around
     (out / "manifest.json").unlink()
-    (out / "shards" / "train-00001.done.json").unlink()
-    (out / "shards" / "train-00001.nlps.parquet.tmp").write_bytes(b"partial")
+    (out / "progress" / "train-00001.done.json").unlink()
+    (out / "shards" / "nlps" / ".train-00001.parquet.tmp-1").write_bytes(b"partial")
     man = generate("tiny", [SPLIT], out, seed=0, workers=1)
     assert man["statistics"]["generation"]["nlps_labelled_this_run"] == 3  # only shard 1 redone
     assert _data_shas(out) == _data_shas(reference)
@@ -131,7 +135,7 @@ def test_limit_is_a_prefix_of_the_full_dataset_and_extends_in_place(reference, t
     assert man["counts"] == {SPLIT: 3}
     assert man["partial"] == {SPLIT: {"nlps": 3, "of": 6}}
     ref = _data_shas(reference)
-    shard0 = {f: h for f, h in _data_shas(out).items() if f.startswith("shards/train-00000")}
+    shard0 = {f: h for f, h in _data_shas(out).items() if re.fullmatch(r"shards/[a-z]+/train-00000\.parquet", f)}
     assert shard0 and all(ref[f] == h for f, h in shard0.items())  # same bytes as the full run's
     assert [r["nlp_id"] for r in iter_records(out, SPLIT)] == [f"train-{i:06d}" for i in range(3)]
     from fnlp_bench.learn.sources import _n_val  # lazy: a later stage, loads torch
@@ -213,7 +217,7 @@ def test_bench_generate_counts_the_prefix_and_projects_the_preset(reference, tmp
     r = bench_generate("tiny", limit=2, workers=1, splits=[SPLIT], out=out)
     s = r["splits"][SPLIT]
     assert s["nlps"] == 3 and s["preset_nlps"] == 6  # one whole shard of 3
-    done = json.loads((out / "shards" / "train-00000.done.json").read_text())
+    done = json.loads((out / "progress" / "train-00000.done.json").read_text())
     assert s["core_s"] == pytest.approx(done["wall_s"])
     assert s["core_s_per_nlp"] == pytest.approx(done["wall_s"] / 3)
     assert r["projection"]["core_s"] == pytest.approx(6 * s["core_s_per_nlp"])

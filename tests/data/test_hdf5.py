@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from fnlp_bench.data import make_fake_records, sha256_file, write_hdf5_cache, write_shard
+from fnlp_bench.data import SCHEMA_VERSION, make_fake_records, sha256_file, write_hdf5_cache, write_shard
 from fnlp_bench.nlp import CONSTRAINT_TYPES, VARIABLE_CLASSES
 
 
@@ -26,7 +26,7 @@ def test_hdf5_layout(dataset):
     d, recs, _ = dataset
     rs = recs["train"]
     with h5py.File(d / "train.h5", "r") as f:
-        assert int(f.attrs["schema_version"]) == 1
+        assert int(f.attrs["schema_version"]) == SCHEMA_VERSION
         off = f["var_offsets"][()]
         assert off.dtype == np.int64 and off.tolist() == [0, *np.cumsum([len(r["y"]) for r in rs]).tolist()]
         np.testing.assert_array_equal(f["features"][()], np.concatenate([r["features"] for r in rs]))

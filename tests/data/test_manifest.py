@@ -29,7 +29,7 @@ def test_verify_ok(dataset):
 
 def test_verify_corrupted(dataset):
     d, _, _ = dataset
-    p = d / "train-00001.variables.parquet"
+    p = d / "shards" / "variables" / "train-00001.parquet"
     data = bytearray(p.read_bytes())
     data[len(data) // 2] ^= 0xFF
     p.write_bytes(bytes(data))
@@ -57,7 +57,8 @@ def test_verify_wrong_schema_version(dataset):
         verify(d)
     msg = _one_line(e)
     assert str(m) in msg
-    assert "schema version 0, this fnlp-bench reads version 1; regenerate with fnlp-bench generate" in msg
+    assert (f"schema version 0, this fnlp-bench reads version {SCHEMA_VERSION}; regenerate it with this fnlp-bench "
+            "(fnlp-bench generate), or read it with an fnlp-bench that reads schema version 0") in msg
     with pytest.raises(UserError, match="schema version 0"):
         list(iter_records(d, "train"))
 
@@ -72,10 +73,11 @@ def test_verify_missing_manifest(dataset):
 
 def test_verify_unreadable_parquet(dataset):
     d, _, files = dataset
-    p = d / "train-00000.mis.parquet"
+    p = d / "shards" / "mis" / "train-00000.parquet"
     p.write_bytes(b"not a parquet file")
-    files = dict(files, **{p.name: sha256_file(p)})
-    write_manifest(d, {}, files, {}, {})
+    files = dict(files, **{"shards/mis/train-00000.parquet": sha256_file(p)})
+    doc = load_manifest(d)
+    write_manifest(d, doc["config"], files, doc["counts"], {})
     with pytest.raises(UserError) as e:
         verify(d)
     msg = _one_line(e)

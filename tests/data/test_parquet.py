@@ -52,10 +52,10 @@ def test_parquet_deterministic(tmp_path):
     time.sleep(1.1)
     h2 = write_shard(recs, tmp_path / "b", "s")
     assert h1 == h2
-    assert sorted(h1) == ["s.constraints.parquet", "s.mis.parquet", "s.nlps.parquet", "s.variables.parquet"]
+    assert sorted(h1) == ["constraints/s.parquet", "mis/s.parquet", "nlps/s.parquet", "variables/s.parquet"]
     for name, digest in h1.items():
         assert sha256_file(tmp_path / "a" / name) == digest == sha256_file(tmp_path / "b" / name)
-    assert not [p for p in (tmp_path / "a").iterdir() if ".tmp" in p.name]
+    assert not [p for p in (tmp_path / "a").rglob("*") if ".tmp" in p.name]
 
 
 def test_read_split_and_pandas(dataset):
@@ -70,9 +70,9 @@ def test_read_split_and_pandas(dataset):
 def test_pandas_reads_tables(dataset):
     d, recs, _ = dataset
     pd = pytest.importorskip("pandas")
-    nlps = pd.read_parquet(d / "train-00000.nlps.parquet")
+    nlps = pd.read_parquet(d / "shards" / "nlps" / "train-00000.parquet")
     assert list(nlps["nlp_id"]) == [r["nlp_id"] for r in recs["train"][:7]]
-    var = pd.read_parquet(d / "train-00001.variables.parquet")
+    var = pd.read_parquet(d / "shards" / "variables" / "train-00001.parquet")
     first = var[var["nlp_id"] == recs["train"][7]["nlp_id"]]
     np.testing.assert_array_equal(np.stack(first["features"].to_numpy()), recs["train"][7]["features"])
     assert list(first["y"]) == list(recs["train"][7]["y"])
@@ -83,27 +83,28 @@ def test_pandas_reads_tables(dataset):
 def test_duckdb_reads_tables(dataset):
     duckdb = pytest.importorskip("duckdb")
     d, recs, _ = dataset
-    n = duckdb.sql(f"SELECT count(*) FROM '{d}/*.nlps.parquet' WHERE split = 'train'").fetchall()[0][0]
+    n = duckdb.sql(f"SELECT count(*) FROM '{d}/shards/nlps/*.parquet' WHERE split = 'train'").fetchall()[0][0]
     assert n == 12
 
 
 def test_incomplete_shard_invisible(tmp_path):
     recs = make_fake_records(3, "train", seed=7)
     write_shard(recs, tmp_path, "a")
-    (tmp_path / ".b.nlps.parquet.tmp-1").write_bytes(b"partial")
+    (tmp_path / "nlps" / ".b.parquet.tmp-1").write_bytes(b"partial")
     assert list_shards(tmp_path) == ["a"]
     assert len(list(iter_records(tmp_path, "train"))) == 3
 
 
 def test_generator_layout_shards_subdir_and_timings(tmp_path):
-    """The generator's layout: shards in DIR/shards with {shard}.done.json timing markers."""
+    """The generator's layout: shards in DIR/shards/{table}/ with progress/{shard}.done.json timing markers."""
     out = tmp_path / "gen"
     train, test = make_fake_records(4, "train", seed=8), make_fake_records(2, "test", seed=9)
     write_shard(train, out / "shards", "train-00000")
     write_shard(test, out / "shards", "test-00000")
     timings = [{"nlp_id": r["nlp_id"], "build_s": 0.1, "solver_time_s": 1.0 + i, "label_wall_s": 2.0 + i}
                for i, r in enumerate(train)]
-    (out / "shards" / "train-00000.done.json").write_text(json.dumps({"timings": timings}))
+    (out / "progress").mkdir()
+    (out / "progress" / "train-00000.done.json").write_text(json.dumps({"timings": timings}))
     assert list_shards(out) == ["shards/test-00000", "shards/train-00000"]
     for a, b in zip(train, iter_records(out, "train")):
         assert_records_equal(a, b)
@@ -115,3 +116,14 @@ def test_generator_layout_shards_subdir_and_timings(tmp_path):
     assert st["splits"]["test"]["labelling"]["median_wall_time_s"] is None and st["total"]["n_nlps"] == 6
     h = write_hdf5_cache(out / "shards", out / "train.h5", split="train")
     assert h == write_hdf5_cache(train, tmp_path / "train.h5")
+
+
+def test_flat_layout_of_schema_1_is_refused_with_the_fix(tmp_path):
+    recs = make_fake_records(2, "train", seed=5)
+    write_shard(recs, tmp_path / "new", "train-00000")
+    (tmp_path / "old" / "shards").mkdir(parents=True)
+    for t in ("nlps", "variables", "constraints", "mis"):  # the schema-1 names: shards/{shard}.{table}.parquet
+        (tmp_path / "new" / t / "train-00000.parquet").rename(tmp_path / "old" / "shards" / f"train-00000.{t}.parquet")
+    with pytest.raises(UserError, match=r"flat shards/ layout of dataset schema version 1 .*train-00000\.nlps\.parquet"
+                                        r".*regenerate it with this fnlp-bench"):
+        list(iter_records(tmp_path / "old", "train"))

@@ -6,16 +6,16 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from fnlp_bench.data import SCHEMAS, TABLES, make_fake_records, write_shard
+from fnlp_bench.data import SCHEMA_VERSION, SCHEMAS, TABLES, make_fake_records, write_shard
 
 
 def test_parquet_schema(dataset):
     d, _, _ = dataset
     for t in TABLES:
-        schema = pq.read_schema(d / f"train-00000.{t}.parquet")
+        schema = pq.read_schema(d / "shards" / t / "train-00000.parquet")
         assert schema.equals(SCHEMAS[t], check_metadata=False)
-        assert schema.metadata[b"fnlp_bench.schema_version"] == b"1"
-    meta = pq.read_metadata(d / "train-00000.variables.parquet")
+        assert schema.metadata[b"fnlp_bench.schema_version"] == str(SCHEMA_VERSION).encode()
+    meta = pq.read_metadata(d / "shards" / "variables" / "train-00000.parquet")
     assert meta.row_group(0).column(0).compression == "ZSTD"
 
 

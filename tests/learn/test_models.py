@@ -69,8 +69,8 @@ def write_synthetic_dataset(d, n_train: int = 12, n_test: int = 4, val_fraction:
     files = {}
     for s, rs in recs.items():
         half = len(rs) // 2
-        files |= write_shard(rs[:half], d / "shards", f"{s}-00000")
-        files |= write_shard(rs[half:], d / "shards", f"{s}-00001")
+        for part, k in ((rs[:half], 0), (rs[half:], 1)):
+            files |= {f"shards/{f}": h for f, h in write_shard(part, d / "shards", f"{s}-{k:05d}").items()}
         files |= write_hdf5_cache(d / "shards", d / f"{s}.h5", split=s)
     cfg = {"preset": {"name": "synthetic", "val_fraction": val_fraction, "splits": {"train": {"n": n_train}}}}
     write_manifest(d, cfg, files, {s: len(r) for s, r in recs.items()}, dataset_statistics(d))

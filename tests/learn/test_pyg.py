@@ -135,7 +135,7 @@ def test_dataset_verifies_the_manifest(tiny, tmp_path):
     d, _ = tiny
     copy = tmp_path / "copy"
     subprocess.run(["cp", "-r", str(d), str(copy)], check=True)
-    shard = sorted((copy / "shards").glob("actions-*.variables.parquet"))[0]
+    shard = sorted((copy / "shards" / "variables").glob("actions-*.parquet"))[0]
     shard.write_bytes(shard.read_bytes()[:-8] + b"12345678")
     with pytest.raises(UserError, match="sha256 mismatch"):
         FNLPPyGDataset(copy, "actions")

@@ -18,6 +18,8 @@ from fnlp_bench.learn import (
     SUBTYPE_EDGE_ARITY, TrainConfig, default_augment, default_config, default_geometry, load_model, load_source,
     restrict_sub_nlps, split_train_val, train, weighted_bce,
 )
+from fnlp_bench.learn.registry import build_model
+from fnlp_bench.learn.train import _evaluate
 from fnlp_bench.nlp import VARIABLE_CLASSES
 
 from test_models import write_synthetic_dataset
@@ -101,8 +103,19 @@ def test_training_is_deterministic(data, tmp_path):
 def test_early_stopping_keeps_best_epoch(data, tmp_path):
     d, _ = data
     r = train(_fast("mlp", epochs=30, patience=2, lr=3e-2), d, tmp_path / "es", progress=False)
-    assert r["epochs_run"] <= 30
-    assert r["epochs_run"] - r["best_epoch"] <= 2 or r["epochs_run"] == 30
+    h = r["history"]
+    assert len(h) == r["epochs_run"] < 30  # stopped early: patience 2 after the best epoch
+    assert r["epochs_run"] - r["best_epoch"] == 2
+    keys = [(e["val_balanced_acc"], -e["val_loss"]) for e in h]
+    assert keys.index(max(keys)) + 1 == r["best_epoch"]
+    assert r["best"]["balanced_acc"] == h[r["best_epoch"] - 1]["val_balanced_acc"]
+    # the saved weights are the best epoch's, not the last one's
+    m, cfg = load_model(tmp_path / "es")
+    src = load_source(cfg, d, "train")
+    _, va = split_train_val(src, d)
+    again = _evaluate(m, src, va, cfg, r["infeasible_weight"])
+    assert again["balanced_acc"] == r["best"]["balanced_acc"]
+    assert again["loss"] == pytest.approx(r["best"]["loss"], rel=1e-5)
 
 
 @pytest.mark.parametrize("model", ["gnn", "mlp-seq"])
@@ -115,12 +128,17 @@ def test_checkpoint_round_trip(data, tmp_path, model):
     m, cfg = load_model(run)
     assert cfg == dataclasses.replace(_fast(model, epochs=2), device="cpu")
     p1 = predict(m, cfg, d, "actions")
-    m2, _ = load_model(run)
-    p2 = predict(m2, cfg, d, "actions")
-    assert p1.keys() == p2.keys()
-    for k in p1:
-        np.testing.assert_array_equal(p1[k], p2[k])
-        assert ((p1[k] >= 0) & (p1[k] <= 1)).all()
+    assert p1 and all(((p1[k] >= 0) & (p1[k] <= 1)).all() for k in p1)
+    # the reloaded model is the trained one: its validation metrics are those train() reported
+    r = json.loads((run / "metrics.json").read_text())
+    src = load_source(cfg, d, "train")
+    _, va = split_train_val(src, d)
+    again = _evaluate(m, src, va, cfg, r["infeasible_weight"])
+    assert again["balanced_acc"] == r["best"]["balanced_acc"]
+    assert again["loss"] == pytest.approx(r["best"]["loss"], rel=1e-5)
+    # and not an untrained one (same config, fresh weights): some prediction differs
+    fresh = predict(build_model(cfg.model, cfg).eval(), cfg, d, "actions")
+    assert any(not np.allclose(p1[k], fresh[k]) for k in p1)
 
 
 def test_load_model_errors(tmp_path):
@@ -326,8 +344,12 @@ def test_gnn_with_relative_geometry_trains_saves_and_reloads(data, tmp_path, geo
     train(_fast("gnn", epochs=2, geometry=geometry), d, run, progress=False)
     m, back = load_model(run)
     assert back.geometry == geometry and m.geometry == geometry
-    p1, p2 = predict(m, back, d, "actions"), predict(load_model(run)[0], back, d, "actions")
-    assert p1 and all(np.array_equal(p1[k], p2[k]) and ((p1[k] >= 0) & (p1[k] <= 1)).all() for k in p1)
+    p1 = predict(m, back, d, "actions")
+    assert p1 and all(((p1[k] >= 0) & (p1[k] <= 1)).all() for k in p1)
+    r = json.loads((run / "metrics.json").read_text())
+    src = load_source(back, d, "train")
+    again = _evaluate(m, src, split_train_val(src, d)[1], back, r["infeasible_weight"])
+    assert again["loss"] == pytest.approx(r["best"]["loss"], rel=1e-5)  # the trained model, reloaded
     with pytest.raises(UserError, match="geometry=relative is implemented for the gnn only"):
         train(_fast("mlp", geometry="relative"), d, tmp_path / "m", progress=False)
     assert not (tmp_path / "m").exists()

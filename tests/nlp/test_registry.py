@@ -45,3 +45,10 @@ def test_built_constraints_are_registered_and_within_their_arity(seed):
             assert c.subtype in t.edge_subtypes, c.name
         if c.type == "Collision":  # every collision row is compared with PyBullet's meshes
             assert t.pybullet[c.subtype] == "distance"
+
+
+def test_grasp_subtypes_are_appended_and_unary():
+    """One ``Grasp`` subtype per grasp mode, ``top`` keeping the released empty subtype; ``Grasp`` is
+    unary, so it adds no message network (old checkpoints keep their edge types)."""
+    assert TYPES["Grasp"].edge_subtypes == ("", "flip", "side", "side-flip")
+    assert "Grasp" not in EDGE_SUBTYPES

@@ -253,16 +253,22 @@ def test_e_handover_between_far_apart_arms_is_infeasible():
     assert solve(build_nlp(scene, acts[:1])).feasible
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation (docs/formulation.md): with top grasps only, both "
-                   "grippers hold the same 0.15 m block from above at a handover; the conservative sphere model "
-                   "of the two forearms then collides (best attempt violates robot-robot by ~0.03 m)")
-def test_e_handover_between_neighbouring_arms_is_feasible():
+@pytest.mark.parametrize("giver", ["top", "flip"])
+def test_e_handover_between_neighbouring_arms_is_feasible(giver):
+    """The neighbouring-arm handover of the 0.15 m block: with top grasps on both sides it is
+    infeasible (both hands above the block, forearm spheres); the receiver's side grasp solves it,
+    and the witness passes PyBullet (grasp frames of link 11 under each mode, mesh distances)."""
     scene = scene_of(Object("b0", "block", BLOCK, "table", (-0.4, 0.15, 0.0)))
-    acts = [Action("pick", "r0", "b0"), Action("handover", "r0", "b0", "r1"), Action("place", "r1", "b0", "table")]
-    nlp = build_nlp(scene, acts)
-    r = solve(nlp)
-    assert r.feasible, r.summary() | {"violations": violation_report(nlp, nlp.x0)}
-    assert check_witness(nlp, r.witness).ok
+    top = [Action("pick", "r0", "b0"), Action("handover", "r0", "b0", "r1"), Action("place", "r1", "b0", "table")]
+    assert not solve(build_nlp(scene, top)).feasible
+    for receiver in ("side", "side-flip"):
+        acts = [Action("pick", "r0", "b0", grasp=giver), Action("handover", "r0", "b0", "r1", grasp=receiver),
+                Action("place", "r1", "b0", "table")]
+        nlp = build_nlp(scene, acts)
+        r = solve(nlp)
+        assert r.feasible, r.summary() | {"violations": violation_report(nlp, nlp.x0)}
+        rep = check_witness(nlp, r.witness)
+        assert rep.ok and rep.n_frames == 2 and rep.max_frame_error < 1e-5, rep.summary()
 
 
 def test_e_handover_of_a_longer_block_is_feasible_and_passes_pybullet():

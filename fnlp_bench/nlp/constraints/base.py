@@ -112,13 +112,15 @@ class Frame:
 
     ``kind``: ``table`` (constant ``pose``), ``gripper`` (robot ``robot`` via FK of a ``q``
     argument) or ``object`` (an ``A`` argument).  ``arg`` is the index of that argument in the
-    constraint's variable tuple (``-1`` for a table).
+    constraint's variable tuple (``-1`` for a table).  ``mode``: the grasp mode of a gripper frame
+    (:data:`fnlp_bench.core.geometry.GRASP_MODES`; ``top`` for every other kind).
     """
 
     kind: str
     arg: int = -1
     pose: tuple[float, float, float, float] | None = None
     entity: str = ""
+    mode: str = geo.DEFAULT_GRASP
 
 
 _TABLE_FRAMES: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -156,7 +158,7 @@ def frame_compose(frame: Frame, args: list, rel: np.ndarray):
         pose, Jp, Jr = geo.compose(args[frame.arg], rel)
         return pose, {frame.arg: Jp}, Jr
     k: RobotKin = args[frame.arg]
-    pose, Jq, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, rel)
+    pose, Jq, Jr = geo.gripper_frame_pose(k.p, k.R, k.Jp, k.Jw, rel, frame.mode)
     return pose, {frame.arg: Jq}, Jr
 
 
@@ -167,7 +169,7 @@ def frame_pose(frame: Frame, args: list, rel: np.ndarray) -> np.ndarray:
     if frame.kind == "object":
         return geo.compose(args[frame.arg], rel)[0]
     k: RobotKin = args[frame.arg]
-    return geo.gripper_frame_pose_value(k.p, k.R, rel)
+    return geo.gripper_frame_pose_value(k.p, k.R, rel, frame.mode)
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,8 @@ equals its world pose just after, in the new one.
 
 Subtypes by action: ``pick`` (table/object -> gripper), ``place`` (gripper -> table/object) and
 ``handover`` (gripper -> gripper).  4 equality rows; when the old parent is a gripper (place, the
-giver of a handover) 2 more equality rows (grasp z axis vertical) and 1 inequality (pointing down).
+giver of a handover) 2 more equality rows and 1 inequality: the releasing grasp is upright under its
+mode (top: grasp z axis vertical, pointing down; side: grasp x axis), see ``geometry.upright_values``.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def eval_kin(c: Constraint, args, composed: tuple | None = None):
         blocks[k] += Jk
     if grip:
         kin: RobotKin = args[old.arg]
-        hu, Ju, hd, Jd = geo.upright_downward(kin.R, kin.Jw)
+        hu, Ju, hd, Jd = geo.upright_downward(kin.R, kin.Jw, old.mode)
         r = np.concatenate([r[:4], hu, hd])
         full[old.arg][4:6] = Ju
         full[old.arg][6:] = Jd
@@ -55,7 +56,7 @@ def residual_kin(c: Constraint, args) -> np.ndarray:
     p_new = frame_pose(new, args, args[1])
     r = geo.pose_residual(p_new, p_old)[0]
     if old.kind == "gripper":
-        hu, hd = geo.upright_values(args[old.arg].R)
+        hu, hd = geo.upright_values(args[old.arg].R, old.mode)
         r = np.concatenate([r[:4], hu, hd])
     return r
 

@@ -1,0 +1,186 @@
+"""The planner table (paper §V-E): every method of the conflict-driven planner on a planning problem
+set, per setting the goals solved, plan lengths, NLPs solved and time spent in conflict extraction,
+total planning time, and the paper's numbers beside ours: :func:`run_tamp`, :func:`write_tamp`
+(``leaderboard/<version>/tamp.{md,csv,json}``).
+
+The soundness of pruning is counted too: ``verify`` pruned prefixes per setting (spread over every
+run) are solved, each must be infeasible (footer of the table).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import statistics
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+from fnlp_bench.core.goals import parse_goal
+from fnlp_bench.core.scene import Scene
+from fnlp_bench.errors import UserError
+from fnlp_bench.plan import GNN_METHODS, plan, planner_method, verify_pruned
+from fnlp_bench.plan.problems import SETTINGS, load_problems
+
+__all__ = ["PAPER_TAMP", "run_tamp", "write_tamp", "first_feasible_lengths"]
+
+#: paper §V-E: (extraction time s, NLPs solved in extraction), summed over 10 goals per setting
+PAPER_TAMP: dict[str, dict[str, tuple[float, int]]] = {
+    "gnn+e": {"blocks": (8.33, 511), "robots": (9.83, 603), "actions": (63.9, 1979)},
+    "expert": {"blocks": (24.2, 731), "robots": (38.7, 1116), "actions": (137.9, 2554)},
+}
+
+
+def run_tamp(run: Path | str | None, problems: str = "tamp-v1", methods: Sequence[str] = ("gnn+e", "expert"),
+             *, limit: int | None = None, time_budget_s: float = 300.0, max_length: int = 10, verify: int = 50,
+             seed: int = 0, root: Path | str = "datasets/problems",
+             progress: Callable[[str], None] | None = None) -> dict:
+    """Plan every goal of ``problems`` with every method; per (setting, method) sums (module docstring)."""
+    ms = [planner_method(m) for m in methods]
+    scorer = None
+    if any(m in GNN_METHODS for m in ms):
+        from fnlp_bench.plan.scoring import GNNScorer  # lazy: torch
+
+        if run is None:
+            raise UserError("the gnn methods need a trained GNN run; pass --run RUN_DIR")
+        scorer = GNNScorer(run)
+    probs = load_problems(problems, root)
+    t0 = time.perf_counter()
+    per_goal: list[dict] = []
+    samples: dict[str, list] = {s: [] for s in SETTINGS}
+    for setting in SETTINGS:
+        items = [p for p in probs if p["setting"] == setting][:limit]
+        for p in items:
+            scene = Scene.from_json(p["scene_json"])
+            goal = parse_goal(p["goal"], scene)
+            for m in ms:
+                r = plan(scene, goal, m, scorer=scorer, max_length=max_length, time_budget_s=time_budget_s,
+                         seed=seed)
+                s = r.summary()
+                s.pop("conflicts")
+                s.update(id=p["id"], setting=setting)
+                per_goal.append(s)
+                samples[setting].extend((p["scene_json"], x) for x in r.pruned_samples)
+                if progress is not None:
+                    progress(f"[tamp] {p['id']} {m}: {r.status} length {r.length}, {r.extraction_nlps} extraction "
+                             f"NLPs, {r.extraction_time_s:.1f} s extraction, {r.total_time_s:.1f} s total")
+    rows = []
+    for setting in SETTINGS:
+        for m in ms:
+            its = [g for g in per_goal if g["setting"] == setting and g["method"] == m]
+            if not its:
+                continue
+            solved = [g for g in its if g["status"] == "plan"]
+            paper = PAPER_TAMP.get(m, {}).get(setting)
+            rows.append({
+                "setting": setting, "method": m, "goals": len(its), "solved": len(solved),
+                "no_plan": sum(g["status"] == "no-plan" for g in its),
+                "budget": sum(g["status"] == "budget" for g in its),
+                "plan_lengths": [g["length"] for g in its],
+                "extraction_nlps": int(sum(g["extraction_nlps"] for g in its)),
+                "extraction_time_s": float(sum(g["extraction_time_s"] for g in its)),
+                "total_time_s": float(sum(g["total_time_s"] for g in its)),
+                "median_total_time_s": float(statistics.median(g["total_time_s"] for g in its)),
+                "candidates_solved": int(sum(g["candidates_solved"] for g in its)),
+                "candidates_pruned": int(sum(g["candidates_pruned"] + g["prefixes_pruned"] for g in its)),
+                "paper_extraction_time_s": None if paper is None else paper[0],
+                "paper_extraction_nlps": None if paper is None else paper[1],
+            })
+    # same plan by every method?
+    disagreements = []
+    for pid in dict.fromkeys(g["id"] for g in per_goal):
+        plans = {g["method"]: g["plan"] for g in per_goal if g["id"] == pid}
+        if len({json.dumps(v) for v in plans.values()}) > 1:
+            disagreements.append({"id": pid, "plans": plans})
+    soundness = {}
+    for setting, smp in samples.items():
+        if not smp:
+            soundness[setting] = {"checked": 0, "infeasible": 0, "feasible": []}
+            continue
+        by_scene: dict[str, list] = {}
+        for sj, pre in smp:
+            by_scene.setdefault(sj, []).append(pre)
+        per = max(1, verify // len(by_scene))
+        tot = {"checked": 0, "infeasible": 0, "feasible": []}
+        for sj, pres in by_scene.items():
+            v = verify_pruned(Scene.from_json(sj), pres, n=per, seed=seed)
+            tot["checked"] += v["checked"]
+            tot["infeasible"] += v["infeasible"]
+            tot["feasible"] += v["feasible"]
+        soundness[setting] = tot
+    return {"problems": problems, "run": None if run is None else str(run), "methods": ms, "limit": limit,
+            "time_budget_s": time_budget_s, "max_length": max_length, "rows": rows, "per_goal": per_goal,
+            "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}
+
+
+def first_feasible_lengths(result: dict) -> dict[str, int | None]:
+    """Per problem id, the length of the first feasible plan a :func:`run_tamp` result measured: the
+    shortest plan any method found (every shorter candidate was refuted); ``None`` when every method
+    proved "no plan up to max_length".  Problems where no method finished are left out (for
+    :func:`fnlp_bench.plan.problems.record_lengths`)."""
+    out: dict[str, int | None] = {}
+    for pid in dict.fromkeys(g["id"] for g in result["per_goal"]):
+        its = [g for g in result["per_goal"] if g["id"] == pid]
+        found = [g["length"] for g in its if g["status"] == "plan"]
+        if found:
+            out[pid] = min(found)
+        elif all(g["status"] == "no-plan" for g in its):
+            out[pid] = None
+    return out
+
+
+def _version(result: dict) -> str:
+    run = result.get("run")
+    if run:
+        try:
+            m = json.loads((Path(run) / "metrics.json").read_text())
+            d = Path(str(m.get("data_dir", ""))).name
+            if d:
+                return d
+        except (OSError, ValueError):
+            pass
+    return "local"
+
+
+def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str | None = None) -> list[Path]:
+    """``<out_root>/<version>/tamp.{json,csv,md}``; ``version`` defaults to the run's dataset name."""
+    d = Path(out_root) / (version or _version(result))
+    d.mkdir(parents=True, exist_ok=True)
+    pj, pc, pm = d / "tamp.json", d / "tamp.csv", d / "tamp.md"
+    pj.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
+    cols = ["setting", "method", "goals", "solved", "extraction_nlps", "extraction_time_s", "total_time_s",
+            "median_total_time_s", "candidates_solved", "candidates_pruned", "paper_extraction_nlps",
+            "paper_extraction_time_s"]
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(cols)
+    for r in result["rows"]:
+        w.writerow([r[c] for c in cols])
+    pc.write_text(buf.getvalue())
+
+    def f(x, nd=1):
+        return "–" if x is None else f"{x:.{nd}f}"
+
+    lines = [f"# Planner table (paper §V-E): problems `{result['problems']}`, GNN run `{result['run']}`", "",
+             "| setting | method | goals | solved | plan lengths | extraction NLPs (paper) | extraction time s (paper) "
+             "| total time s | median s/goal |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        lines.append(f"| {r['setting']} | {r['method']} | {r['goals']} | {r['solved']} | "
+                     f"{' '.join('–' if x is None else str(x) for x in r['plan_lengths'])} | "
+                     f"{r['extraction_nlps']} ({'–' if r['paper_extraction_nlps'] is None else r['paper_extraction_nlps']}) | "
+                     f"{f(r['extraction_time_s'])} ({f(r['paper_extraction_time_s'], 2)}) | {f(r['total_time_s'])} | "
+                     f"{f(r['median_total_time_s'])} |")
+    snd = result["soundness"]
+    chk = sum(v["checked"] for v in snd.values())
+    inf = sum(v["infeasible"] for v in snd.values())
+    per_setting = ", ".join(f"{k}: {v['infeasible']}/{v['checked']}" for k, v in snd.items())
+    lines += ["", f"Soundness of pruning: {inf} of {chk} pruned prefixes solved are infeasible ({per_setting}).",
+              f"Goals where the methods' plans differ: {len(result['disagreements'])}"
+              + ("" if not result["disagreements"] else
+                 " (" + ", ".join(x["id"] for x in result["disagreements"]) + "; a method hit the time budget "
+                 "or a solver miss let a different candidate through)") + ".",
+              f"Per-goal time budget {result['time_budget_s']} s, max length {result['max_length']}"
+              + (f", first {result['limit']} goals per setting" if result["limit"] else "") + "."]
+    pm.write_text("\n".join(lines) + "\n")
+    return [pj, pc, pm]

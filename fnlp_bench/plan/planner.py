@@ -1,0 +1,273 @@
+"""The conflict-driven planner (paper §V-E, in the spirit of the GraphNLP planner): :func:`plan`.
+
+Candidates come shortest first from :class:`~fnlp_bench.plan.search.CandidateSearch`.  Each one's
+keyframe NLP is solved; a feasible one is the plan (its witness re-checked with PyBullet by
+:func:`~fnlp_bench.solve.check_witness`).  An infeasible one goes to conflict extraction with the
+chosen method (:data:`PLANNER_METHODS`, names of the :data:`fnlp_bench.conflicts.METHODS`
+registry; the GNN methods score the candidate with a trained run), under the same guard against
+solver misses as Table III (:class:`~fnlp_bench.conflicts.NeighbourGuard`); the conflict's
+:class:`~fnlp_bench.plan.conflictdb.Pattern` enters the :class:`~fnlp_bench.plan.conflictdb.ConflictDB`
+and the search abandons the shortest prefix of the candidate that contains it.  Every later prefix
+that contains a stored pattern is pruned without solving, with all its extensions.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from fnlp_bench.conflicts import CachedOracle, Expert, NeighbourGuard, SolverOracle, Stats, make_algorithm
+from fnlp_bench.core.actions import Action, parse_actions
+from fnlp_bench.core.goals import Goal
+from fnlp_bench.core.scene import Scene
+from fnlp_bench.errors import UserError, suggest
+from fnlp_bench.nlp import build_nlp
+from fnlp_bench.plan.conflictdb import ConflictDB, PrefixIndex, pattern_of
+from fnlp_bench.plan.search import CandidateSearch
+from fnlp_bench.solve import DEFAULT_RESTARTS, check_witness, limit_blas_threads, solve
+
+__all__ = ["PLANNER_METHODS", "GNN_METHODS", "PlanResult", "plan", "planner_method", "verify_pruned"]
+
+#: planner method name -> :func:`fnlp_bench.conflicts.make_algorithm` method
+PLANNER_METHODS: dict[str, str] = {
+    "gnn+e": "model+e",
+    "gnn+g1": "model+g1",
+    "expert": "expert",
+    "general1": "deletion",
+    "general2": "quickxplain",
+}
+GNN_METHODS = frozenset({"gnn+e", "gnn+g1"})
+DEFAULT_MAX_LENGTH = 10
+#: pruned prefixes kept per run for the soundness check (:func:`verify_pruned`)
+MAX_PRUNED_SAMPLES = 400
+#: prefixes whose index entries the pruner keeps (cleared when exceeded)
+MAX_CACHED_PREFIXES = 200_000
+
+
+def planner_method(name: str) -> str:
+    m = str(name).strip().lower()
+    if m not in PLANNER_METHODS:
+        raise UserError(f"unknown planner method {name!r}{suggest(m, PLANNER_METHODS)}; "
+                        f"use one of {', '.join(PLANNER_METHODS)}")
+    return m
+
+
+@dataclass
+class PlanResult:
+    """What :func:`plan` found and what it cost (``summary()`` is JSON-ready)."""
+
+    status: str  #: ``plan`` | ``no-plan`` (every candidate up to ``max_length`` refuted) | ``budget``
+    method: str
+    goal: str
+    max_length: int
+    plan: tuple[Action, ...] | None = None
+    witness: dict | None = None
+    check: dict | None = None
+    candidates_generated: int = 0
+    candidates_pruned: int = 0
+    candidates_solved: int = 0
+    prefixes_pruned: int = 0
+    nodes: int = 0
+    extraction_nlps: int = 0
+    extraction_time_s: float = 0.0
+    inference_time_s: float = 0.0
+    candidate_solve_time_s: float = 0.0
+    prune_time_s: float = 0.0
+    total_time_s: float = 0.0
+    extractions: int = 0
+    extractions_without_conflict: int = 0
+    conflicts: list[dict] = field(default_factory=list)
+    exhausted_lengths: list[int] = field(default_factory=list)
+    pruned_samples: list[tuple[str, ...]] = field(default_factory=list)
+
+    @property
+    def length(self) -> int | None:
+        return None if self.plan is None else len(self.plan)
+
+    def summary(self) -> dict:
+        return {
+            "status": self.status, "method": self.method, "goal": self.goal, "max_length": self.max_length,
+            "plan": None if self.plan is None else [str(a) for a in self.plan], "length": self.length,
+            "check": self.check,
+            "candidates_generated": self.candidates_generated, "candidates_pruned": self.candidates_pruned,
+            "candidates_solved": self.candidates_solved, "prefixes_pruned": self.prefixes_pruned,
+            "nodes": self.nodes, "extraction_nlps": self.extraction_nlps,
+            "extraction_time_s": self.extraction_time_s, "inference_time_s": self.inference_time_s,
+            "candidate_solve_time_s": self.candidate_solve_time_s, "prune_time_s": self.prune_time_s,
+            "total_time_s": self.total_time_s, "extractions": self.extractions,
+            "extractions_without_conflict": self.extractions_without_conflict,
+            "conflicts_learned": len(self.conflicts), "conflicts": self.conflicts,
+            "exhausted_lengths": self.exhausted_lengths,
+        }
+
+
+class _Pruner:
+    """The search's ``prune`` hook: keeps a :class:`PrefixIndex` of the current prefix in sync and
+    asks the database for a pattern that ends at its newest keyframe.  The index entries of a
+    prefix's newest keyframe are cached per prefix (iterative deepening revisits prefixes), so an
+    NLP is built only for a prefix not seen before."""
+
+    def __init__(self, scene: Scene, db: ConflictDB, result: PlanResult) -> None:
+        self.scene, self.db, self.result = scene, db, result
+        self.index = PrefixIndex()
+        self.prefix: tuple[Action, ...] = ()
+        self.entries: dict[tuple[Action, ...], list[tuple]] = {}
+
+    def _entries(self, prefix: tuple[Action, ...], t: int) -> list[tuple]:
+        hit = self.entries.get(prefix[:t])
+        if hit is None:
+            if len(self.entries) > MAX_CACHED_PREFIXES:
+                self.entries.clear()
+            missing = [k for k in range(t, len(prefix) + 1) if prefix[:k] not in self.entries]
+            per = PrefixIndex.keyframe_entries(build_nlp(self.scene, prefix, x0=False), missing)
+            for k, e in per.items():
+                self.entries[prefix[:k]] = e
+            hit = per[t]
+        return hit
+
+    def __call__(self, prefix: tuple[Action, ...]) -> bool:
+        if not len(self.db):
+            return False
+        t0 = time.perf_counter()
+        common = 0
+        n = min(len(prefix), len(self.prefix), self.index.n_keyframes - 1)
+        while common < n and prefix[common] == self.prefix[common]:
+            common += 1
+        self.index.truncate(common + 1)  # keyframes 0..common
+        for t in range(self.index.n_keyframes, len(prefix) + 1):
+            self.index.add_entries(t, self._entries(prefix, t))
+        self.prefix = prefix
+        hit = self.db.first_match(self.index) is not None
+        if hit and len(self.result.pruned_samples) < MAX_PRUNED_SAMPLES:
+            self.result.pruned_samples.append(tuple(str(a) for a in prefix))
+        self.result.prune_time_s += time.perf_counter() - t0
+        return hit
+
+
+def _extract(nlp, method: str, scorer, seed: int, restarts: int):
+    """One conflict of ``nlp`` with ``method``: (conflict, solver calls, wall time, inference time,
+    the cache; with no conflict its verdict on the whole NLP holds a witness)."""
+    t0 = time.perf_counter()
+    scores = scorer(nlp) if method in GNN_METHODS else None
+    t_inf = time.perf_counter() - t0
+    cached = CachedOracle(SolverOracle(nlp, restarts=restarts, seed=seed))
+    inner = make_algorithm(PLANNER_METHODS[method], nlp, cached, scores=scores)
+    alg = NeighbourGuard(inner, nlp, seed)
+    conflict = alg.compute(nlp.variable_names)
+    relaxed = 0
+    for e in (inner, getattr(inner, "reducer", None)):
+        if isinstance(e, Expert):
+            relaxed += sum((s for s in e.relaxed_stats.values()), Stats()).calls
+    return conflict, int(alg.stats.calls + relaxed), time.perf_counter() - t0, t_inf, cached
+
+
+def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None = None, *,
+         max_length: int = DEFAULT_MAX_LENGTH, time_budget_s: float | None = None, seed: int = 0,
+         restarts: int = DEFAULT_RESTARTS, scorer: Callable | None = None,
+         progress: Callable[[PlanResult], None] | None = None, pybullet: bool = True) -> PlanResult:
+    """Plan for ``goal`` in ``scene`` (module docstring).
+
+    ``method``: a key of :data:`PLANNER_METHODS`; the GNN methods need ``run`` (a training run
+    directory) or a ready ``scorer`` (``nlp -> p_feasible per variable``).  Stops with the first
+    feasible candidate (``status="plan"``), when every candidate up to ``max_length`` is refuted
+    (``"no-plan"``) or after ``time_budget_s`` (``"budget"``, checked between candidates).
+    ``progress(result)`` is called after each candidate.
+    """
+    limit_blas_threads()
+    method = planner_method(method)
+    if method in GNN_METHODS and scorer is None:
+        if run is None:
+            raise UserError(f"method {method} needs a trained GNN run; pass --run RUN_DIR")
+        from fnlp_bench.plan.scoring import GNNScorer  # lazy: loads torch
+
+        scorer = GNNScorer(run)
+    if int(max_length) < 0:
+        raise UserError(f"max_length must be >= 0, got {max_length}")
+    t_start = time.perf_counter()
+    res = PlanResult("no-plan", method, str(goal), int(max_length))
+    db = ConflictDB()
+    pruner = _Pruner(scene, db, res)
+    over = None if time_budget_s is None else (lambda: time.perf_counter() - t_start > time_budget_s)
+    search = CandidateSearch(scene, goal, max_length, prune=pruner, stop=over)
+
+    def sync() -> None:
+        st = search.stats
+        res.candidates_generated, res.candidates_pruned = st.candidates, st.pruned_candidates
+        res.prefixes_pruned, res.nodes = st.pruned_prefixes, st.nodes
+        res.exhausted_lengths = list(st.exhausted_lengths)
+        res.total_time_s = time.perf_counter() - t_start
+
+    for cand in search.candidates():
+        if over is not None and over():
+            res.status = "budget"
+            break
+        nlp = build_nlp(scene, cand)
+        r = solve(nlp, restarts=restarts, seed=seed)
+        res.candidates_solved += 1
+        res.candidate_solve_time_s += r.solve_time_s
+        witness = r.witness if r.feasible else None
+        conflict = None
+        if witness is None:
+            conflict, calls, wall, t_inf, cached = _extract(nlp, method, scorer, seed, restarts)
+            res.extractions += 1
+            res.extraction_nlps += calls
+            res.extraction_time_s += wall
+            res.inference_time_s += t_inf
+            if conflict is None:  # extraction solved the whole NLP after all (a first-solve miss)
+                res.extractions_without_conflict += 1
+                witness = cached.verdict(nlp.variable_names).witness
+        if witness is not None:
+            rep = check_witness(nlp, dict(witness)) if pybullet else None
+            if rep is None or rep.ok:
+                res.status, res.plan, res.witness = "plan", cand, dict(witness)
+                res.check = None if rep is None else rep.summary()
+                break
+            # a witness PyBullet rejects is no plan; nothing is learned from it
+            res.conflicts.append({"source": [str(a) for a in cand], "pybullet_rejected": rep.summary()})
+            sync()
+            continue
+        if conflict is not None:
+            pat = pattern_of(nlp, conflict, source=" ; ".join(str(a) for a in cand))
+            k = db.shortest_prefix(nlp, pat)
+            new = db.add(pat)
+            res.conflicts.append({"source": [str(a) for a in cand], "size": pat.size, "keyframes": pat.n_labels,
+                                  "prefix_length": k, "new": new,
+                                  "variables": sorted(conflict, key=nlp._index.__getitem__)})
+            if k == 0:  # the start itself is infeasible: every candidate contains the conflict
+                sync()
+                res.status = "no-plan"
+                res.exhausted_lengths = list(range(res.max_length + 1))
+                if progress is not None:
+                    progress(res)
+                return res
+            search.cut(int(k))
+        sync()
+        if progress is not None:
+            progress(res)
+    sync()
+    if res.status == "no-plan" and (search.stats.stopped or not res.exhausted_lengths
+                                    or res.exhausted_lengths[-1] != res.max_length):
+        res.status = "budget"  # the search stopped on the budget between candidates
+    return res
+
+
+def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = DEFAULT_RESTARTS) -> dict:
+    """Solve ``n`` pruned prefixes (evenly spread over ``samples``): each must be infeasible.
+
+    A pruned prefix's NLP is a subgraph of every extension's NLP, so its infeasibility is the
+    stronger claim.  Returns ``{"checked", "infeasible", "feasible": [prefixes that solved]}``."""
+    samples = list(dict.fromkeys(tuple(s) for s in samples))
+    if not samples:
+        return {"checked": 0, "infeasible": 0, "feasible": []}
+    pick = np.unique(np.linspace(0, len(samples) - 1, min(n, len(samples))).round().astype(int))
+    bad = []
+    for i in pick:
+        acts = parse_actions("\n".join(samples[i]), scene)
+        r = solve(build_nlp(scene, acts), restarts=restarts, seed=seed)
+        if r.feasible:
+            bad.append(list(samples[i]))
+    return {"checked": int(len(pick)), "infeasible": int(len(pick) - len(bad)), "feasible": bad}

@@ -1,0 +1,40 @@
+"""The planner table on two crafted problems: rows a script can read, the same plan by every
+method, measured lengths, and the soundness count in the footer."""
+
+import json
+
+from fnlp_bench.bench.tamp import first_feasible_lengths, run_tamp, write_tamp
+from fnlp_bench.plan.crafted import crafted_problem
+from fnlp_bench.plan.problems import FORMAT
+
+
+def _problem_set(root):
+    probs = []
+    for pid, setting, name in [("robots-00", "robots", "handover"), ("blocks-00", "blocks", "unreachable")]:
+        scene, goal, _ = crafted_problem(name)
+        probs.append({"id": pid, "setting": setting, "scene_json": scene.to_json(indent=None), "goal": goal,
+                      "first_feasible_length": None})
+    d = root / "crafted"
+    d.mkdir()
+    (d / "problems.json").write_text(json.dumps({"format": FORMAT, "name": "crafted", "problems": probs}))
+
+
+def test_tamp_table_on_crafted_problems(tmp_path):
+    _problem_set(tmp_path)
+    res = run_tamp(None, "crafted", ["expert", "general1"], root=tmp_path, max_length=4, verify=10)
+    rows = {(r["setting"], r["method"]): r for r in res["rows"]}
+    assert set(rows) == {(s, m) for s in ("blocks", "robots") for m in ("expert", "general1")}
+    for r in rows.values():
+        assert {"setting", "method", "goals", "solved", "extraction_nlps", "extraction_time_s",
+                "total_time_s"} <= set(r) and r["goals"] == 1
+    assert rows["robots", "expert"]["solved"] == 1 and rows["robots", "expert"]["plan_lengths"] == [3]
+    assert rows["blocks", "general1"]["solved"] == 0 and rows["blocks", "general1"]["no_plan"] == 1
+    assert res["disagreements"] == []
+    assert first_feasible_lengths(res) == {"robots-00": 3, "blocks-00": None}
+    snd = res["soundness"]["blocks"]  # the unreachable problem prunes every candidate but one
+    assert snd["checked"] >= 1 and snd["infeasible"] == snd["checked"]
+    paths = write_tamp(res, tmp_path / "lb", "v")
+    assert [p.name for p in paths] == ["tamp.json", "tamp.csv", "tamp.md"]
+    assert json.loads(paths[0].read_text())["rows"] == res["rows"]
+    md = paths[2].read_text()
+    assert "| robots | expert | 1 | 1 | 3 |" in md and "Soundness of pruning:" in md

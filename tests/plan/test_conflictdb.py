@@ -1,0 +1,45 @@
+"""The conflict database: prefix NLPs are sub-NLPs, patterns match shifted keyframes, and only sound matches."""
+
+from fnlp_bench.core import parse_actions
+from fnlp_bench.nlp import build_nlp
+from fnlp_bench.plan.conflictdb import ConflictDB, PrefixIndex, pattern_of, signature
+from fnlp_bench.plan.crafted import crafted_problem
+
+
+def test_prefix_constraints_are_those_of_every_extension():
+    scene = crafted_problem("handover")[0]
+    full = parse_actions("pick r0 b0\nplace r0 b0 table\npick r1 b0\nplace r1 b0 pad1", scene)
+    big = build_nlp(scene, full, x0=False)
+    for k in range(len(full) + 1):
+        small = build_nlp(scene, full[:k], x0=False)
+        key = lambda c: (c.variables, repr(signature(c)))  # noqa: E731
+        want = sorted(key(c) for c in big.constraints
+                      if max(big.variable(u).t for u in c.variables) <= k)
+        assert sorted(key(c) for c in small.constraints) == want
+
+
+def test_pattern_matches_at_another_keyframe_only_with_the_same_meaning():
+    scene = crafted_problem("handover")[0]
+    a = build_nlp(scene, parse_actions("pick r1 b0\nplace r1 b0 pad1", scene), x0=False)
+    pat = pattern_of(a, ["a[b0,0]", "q[r1,1]", "a[b0,1]"])  # r1 picks b0 from its start
+    db = ConflictDB()
+    assert db.add(pat) and not db.add(pattern_of(a, ["a[b0,1]", "a[b0,0]", "q[r1,1]"]))
+    later = build_nlp(scene, parse_actions("pick r0 b0\nplace r0 b0 pad0\npick r1 b0", scene), x0=False)
+    # b0 no longer at its start when r1 picks it at keyframe 3: different Ref, no match
+    assert db.contains(later) is None
+    shifted = build_nlp(scene, parse_actions("pick r1 b0\nhandover r1 r0 b0\nplace r0 b0 pad1", scene), x0=False)
+    assert db.contains(shifted) is pat and db.shortest_prefix(shifted, pat) == 1
+    other_robot = build_nlp(scene, parse_actions("pick r0 b0\nplace r0 b0 pad1", scene), x0=False)
+    assert db.contains(other_robot) is None
+
+
+def test_prefix_index_pops_back_to_the_same_state():
+    scene = crafted_problem("handover")[0]
+    nlp = build_nlp(scene, parse_actions("pick r0 b0\nplace r0 b0 table", scene), x0=False)
+    idx = PrefixIndex()
+    idx.add_nlp_keyframe(nlp, 0)
+    snap = {k: list(v) for k, v in idx.index.items()}
+    idx.add_nlp_keyframe(nlp, 1)
+    idx.add_nlp_keyframe(nlp, 2)
+    idx.truncate(1)
+    assert idx.index == snap and idx.n_keyframes == 1

@@ -1,0 +1,115 @@
+"""The planner on crafted problems with known answers; soundness of what it pruned."""
+
+import os
+
+import numpy as np
+import pytest
+
+from fnlp_bench.core import parse_actions
+from fnlp_bench.core.goals import parse_goal
+from fnlp_bench.errors import UserError
+from fnlp_bench.nlp import build_nlp
+from fnlp_bench.plan import plan, verify_pruned
+from fnlp_bench.plan.crafted import crafted_problem
+from fnlp_bench.solve import solve
+
+#: a trained GNN run for the gnn methods of the slow tests (else a fixed stand-in scorer)
+GNN_RUN = os.environ.get("FNLP_BENCH_GNN_RUN")
+
+
+def _scorer():
+    """The run's GNN, or fixed pseudo-random scores: the plan must not depend on the scores (every
+    conflict is checked by the solver), only the cost of finding it does."""
+    if GNN_RUN:
+        from fnlp_bench.plan.scoring import GNNScorer
+
+        return GNNScorer(GNN_RUN)
+
+    def scores(nlp):
+        return np.random.default_rng(len(nlp.variables)).uniform(size=len(nlp.variables))
+
+    return scores
+
+
+def test_handover_problem_admits_no_relay():
+    """No support is reachable by both robots, so b0 can reach pad1 only by a handover in the air:
+    r1 cannot pick b0 where it starts nor wherever r0 can put it, r0 cannot put it on r1's side
+    (each infeasible NLP proved by the solver's reach certificate)."""
+    scene, _, _ = crafted_problem("handover")
+    for text in ["pick r1 b0", "pick r0 b0\nplace r0 b0 table1", "pick r0 b0\nplace r0 b0 pad1",
+                 "pick r0 b0\nplace r0 b0 table\npick r1 b0", "pick r0 b0\nplace r0 b0 pad0\npick r1 b0"]:
+        r = solve(build_nlp(scene, parse_actions(text, scene)), restarts=1)
+        assert not r.feasible and "beyond reach" in (r.certificate or ""), (text, r.certificate)
+    for text in ["pick r0 b0\nplace r0 b0 table", "pick r0 b0\nplace r0 b0 pad0"]:  # r0's own side: fine
+        assert solve(build_nlp(scene, parse_actions(text, scene)), restarts=1).feasible
+
+
+def test_no_plan_is_proved_by_pruning_not_by_a_timeout():
+    scene, text, _ = crafted_problem("unreachable")
+    r = plan(scene, parse_goal(text, scene), "general1", max_length=4, restarts=1)
+    assert r.status == "no-plan" and r.exhausted_lengths == [2, 3, 4]
+    assert r.candidates_solved == 1 and r.prefixes_pruned + r.candidates_pruned >= 2
+    v = verify_pruned(scene, r.pruned_samples, n=10, restarts=1)
+    assert v["checked"] >= 1 and v["feasible"] == []
+
+
+def test_time_budget_stops_inside_the_search():
+    scene, text, _ = crafted_problem("obstacle")
+    r = plan(scene, parse_goal(text, scene), "expert", time_budget_s=0.0)
+    assert r.status == "budget" and r.candidates_solved == 0 and r.plan is None
+
+
+def test_unknown_method_and_missing_run_are_user_errors():
+    scene, text, _ = crafted_problem("unreachable")
+    with pytest.raises(UserError, match="unknown planner method"):
+        plan(scene, parse_goal(text, scene), "gnn+x")
+    with pytest.raises(UserError, match="--run"):
+        plan(scene, parse_goal(text, scene), "gnn+e")
+
+
+@pytest.fixture(scope="module")
+def scorer():
+    return _scorer()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["handover", "obstacle"])
+def test_crafted_problems_have_their_known_plan_by_every_method(name, scorer):
+    scene, text, length = crafted_problem(name)
+    goal = parse_goal(text, scene)
+    plans = {}
+    for method in ["expert", "general1", "general2", "gnn+e", "gnn+g1"]:
+        r = plan(scene, goal, method, max_length=length, scorer=scorer)
+        assert r.status == "plan" and len(r.plan) == length and r.check["ok"], (method, r.summary())
+        robots = {x for a in r.plan for x in a.robots}
+        if name == "handover":  # pad1 is out of reach of r0, b0 out of reach of r1, no shared support
+            assert robots == {"r0", "r1"} and any(a.kind == "handover" for a in r.plan)
+        else:  # an obstacle is moved before b0 is placed
+            assert r.plan[0].obj in ("o0", "o1")
+        v = verify_pruned(scene, r.pruned_samples, n=50)
+        assert v["feasible"] == [], (method, v)
+        plans[method] = [str(a) for a in r.plan]
+    assert len({tuple(p) for p in plans.values()}) == 1, plans  # sound conflicts: only the cost differs
+
+
+@pytest.mark.slow
+def test_fifty_pruned_candidates_are_infeasible():
+    """Soundness of the conflict database at scale: >= 50 prefixes it pruned on problem-set goals
+    (expert conflicts; several per goal) are each infeasible when solved."""
+    from pathlib import Path
+
+    from fnlp_bench.core.scene import Scene
+    from fnlp_bench.plan.problems import load_problems
+
+    root = Path(__file__).resolve().parents[2] / "datasets" / "problems"
+    checked = infeasible = 0
+    for p in load_problems("tamp-mini-v1", root):
+        if p["setting"] == "actions" or checked >= 50:
+            continue
+        scene = Scene.from_json(p["scene_json"])
+        r = plan(scene, parse_goal(p["goal"], scene), "expert", time_budget_s=120)
+        v = verify_pruned(scene, r.pruned_samples, n=50 - checked)
+        assert v["feasible"] == [], (p["id"], v)
+        checked += v["checked"]
+        infeasible += v["infeasible"]
+    assert checked >= 50 and infeasible == checked
