@@ -18,7 +18,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from fnlp_bench.data import dataset_checksum, dataset_splits, get_preset, load_manifest, read_split
+from fnlp_bench.data import dataset_checksum, dataset_splits, get_preset, load_manifest, read_split, write_text_atomic
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import (
     FNLPDataset, check_run_data, forward, load_model, load_source, split_train_val, to_device,
@@ -385,10 +385,12 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
     split's metrics carry ``per_nlp`` (Table I's counts per NLP, for the bootstrap interval).
 
     A run is scored only on the dataset it was trained on (the checksum its ``metrics.json``
-    records), unless ``other_data`` (:func:`fnlp_bench.learn.check_run_data`).
+    records), unless ``other_data`` (:func:`fnlp_bench.learn.check_run_data`).  Scores on other data
+    are written beside, as ``evaluation-<checksum[:12]>.json`` / ``.dataset``, so they never replace
+    the run's own ``evaluation.json``.
     """
     data_sha = dataset_checksum(data_dir)
-    check_run_data(run_dir, data_sha, other_data=other_data)
+    same_data = check_run_data(run_dir, data_sha, other_data=other_data)["same_data"]
     model, config = load_model(run_dir)
     if config.threads:
         torch.set_num_threads(int(config.threads))
@@ -409,6 +411,7 @@ def evaluate_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str
                 out[s]["geometry_reliance"] = geometry_reliance(
                     pred, predict(model, config, data_dir, s, transform=_without_geometry), threshold)
     if write:
-        (Path(run_dir) / "evaluation.json").write_text(json.dumps(out, indent=2, sort_keys=True) + "\n")
-        (Path(run_dir) / "evaluation.dataset").write_text(data_sha + "\n")
+        name = "evaluation" if same_data else f"evaluation-{data_sha[:12]}"
+        write_text_atomic(Path(run_dir) / f"{name}.json", json.dumps(out, indent=2, sort_keys=True) + "\n")
+        write_text_atomic(Path(run_dir) / f"{name}.dataset", data_sha + "\n")
     return out

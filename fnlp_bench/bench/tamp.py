@@ -168,7 +168,7 @@ def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str 
     for r in result["rows"]:
         lines.append(f"| {r['setting']} | {r['method']} | {r['goals']} | {r['solved']} | "
                      f"{' '.join('–' if x is None else str(x) for x in r['plan_lengths'])} | "
-                     f"{r['extraction_nlps']} ({'–' if r['paper_extraction_nlps'] is None else r['paper_extraction_nlps']}) | "
+                     f"{r['extraction_nlps']} ({f(r['paper_extraction_nlps'], 0)}) | "
                      f"{f(r['extraction_time_s'])} ({f(r['paper_extraction_time_s'], 2)}) | {f(r['total_time_s'])} | "
                      f"{f(r['median_total_time_s'])} |")
     snd = result["soundness"]

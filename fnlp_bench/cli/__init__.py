@@ -21,7 +21,8 @@ __all__ = ["app", "main"]
 app = typer.Typer(add_completion=False, no_args_is_help=True, cls=Group,
                   help="Datasets and benchmarks for learning the feasibility of Factored-NLPs in manipulation planning.  "
                        f"Exit codes: 0 ok, {EXIT_USER} bad input (one line 'error: ...' on stderr, or a usage error), "
-                       f"{EXIT_INTERNAL} internal error (a bug: rerun with --debug for the traceback).")
+                       f"{EXIT_INTERNAL} internal error (a bug: rerun with --debug for the traceback); solve: 3 when its "
+                       "witness fails the PyBullet check.")
 
 
 @app.callback()

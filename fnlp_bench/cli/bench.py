@@ -11,7 +11,7 @@ import typer
 from fnlp_bench.cli.common import (
     DATA_OPT, DEFAULT_LEADERBOARD, WORKERS_OPT, check_data, check_out_dir, check_out_file, emit,
 )
-from fnlp_bench.data import dataset_splits, get_preset
+from fnlp_bench.data import dataset_checksum, dataset_splits, get_preset
 from fnlp_bench.errors import UserError
 
 #: the ``bench`` command group
@@ -77,11 +77,21 @@ def bench_infer(run: Path = typer.Option(..., "--run", help="Run folder written 
 
 SPLIT_OPT = typer.Option(None, "--split", help="A split to write / score (repeat the option; 'val' = the "
                          "validation part of train). Default: every split of the dataset.")
+OTHER_DATA_OPT = typer.Option(False, "--other-data", help="Use the run on a dataset other than the one it was "
+                              "trained on (refused without it).")
+
+
+def check_run_on(run: Path, data: Path, other_data: bool) -> None:
+    """Refuse a run on data it was not trained on unless ``--other-data`` (as ``evaluate`` does)."""
+    from fnlp_bench.learn import check_run_data  # lazy: torch
+
+    check_run_data(run, dataset_checksum(data), other_data=other_data)
 
 
 def predict(run: Path = typer.Option(..., "--run", help="Run folder written by fnlp-bench train."),
             data: Path = DATA_OPT, split: Optional[List[str]] = SPLIT_OPT,
-            out: Path = typer.Option(..., "--out", help="Predictions file to write (.parquet or .json).")) -> None:
+            out: Path = typer.Option(..., "--out", help="Predictions file to write (.parquet or .json)."),
+            other_data: bool = OTHER_DATA_OPT) -> None:
     """Write a trained run's predictions file (the format fnlp-bench score reads; docs/metrics.md)."""
     from fnlp_bench.bench import predict_run, write_predictions  # lazy: torch
 
@@ -89,6 +99,7 @@ def predict(run: Path = typer.Option(..., "--run", help="Run folder written by f
         raise UserError(f"{run}: no model.pt; train first with 'fnlp-bench train --out {run}'")
     check_out_file(out, "--out")
     check_data(data)
+    check_run_on(run, data, other_data)
     preds = predict_run(run, data, split or None)
     path = write_predictions(preds, data, out)
     emit({"out": str(path), "splits": {s: len(p) for s, p in preds.items()},
@@ -145,7 +156,8 @@ def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
            out: Path = typer.Option(DEFAULT_LEADERBOARD / "table3.json", "--out",
                                     help="Where to write the result (report reads <leaderboard>/table3.json)."),
            guard: bool = typer.Option(True, help="Every method re-checks its conflict from the one-smaller "
-                                      "subgraphs' witnesses and repairs a refuted one (timed).")) -> None:
+                                      "subgraphs' witnesses and repairs a refuted one (timed)."),
+           other_data: bool = OTHER_DATA_OPT) -> None:
     """Table III: NLP solves and time to find one conflict, per method, normalised by GNN+g1."""
     from fnlp_bench.bench import run_table3, write_table3  # lazy: torch
     from fnlp_bench.bench.leaderboard import table_splits  # lazy: the benchmark package imports torch
@@ -154,6 +166,7 @@ def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
         raise UserError(f"{run}: no model.pt; train a GNN first with 'fnlp-bench train --model gnn --out {run}'")
     check_out_file(out, "--out")
     check_data(data)
+    check_run_on(run, data, other_data)
     res = run_table3(run, data, table_splits(dataset_splits(data)), n, guard=guard)
     write_table3(res, out)
     emit({"out": str(out), "table3": res["table3"]})

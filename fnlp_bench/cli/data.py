@@ -18,7 +18,7 @@ from fnlp_bench.errors import UserError
 
 
 def generate(preset: str = typer.Option("quick", help="Dataset preset: tiny | quick | paper (or a versioned name)."),
-             split: str = typer.Option("all", help="train | blocks | robots | actions | all"),
+             split: str = typer.Option("all", help="one split of the preset (train | test | blocks | robots | actions) or all"),
              out: Optional[Path] = typer.Option(None, "--out", help="Dataset folder (resumable); default "
                                                 f"data/<versioned preset name> (data/{QUICK} for quick), "
                                                 "where reproduce keeps it."),

@@ -40,7 +40,7 @@ def read_config(path: Path) -> dict:
     return cfg
 
 
-def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq.  Default: --config's model, "
+def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq | rule.  Default: --config's model, "
                                                   "else gnn."),
           data: Path = DATA_OPT,
           config: Optional[Path] = typer.Option(None, "--config", help="JSON TrainConfig to start from (a run's "
@@ -101,8 +101,8 @@ def evaluate(run: Path = typer.Option(..., "--run", help="Run folder written by 
              data: Path = DATA_OPT,
              threshold: float = typer.Option(0.5, min=0.0, max=1.0),
              other_data: bool = typer.Option(False, "--other-data", help="Score the run on a dataset other "
-                                             "than the one it was trained on (its checksum goes to "
-                                             "<run>/evaluation.dataset).")) -> None:
+                                             "than the one it was trained on (written beside, to "
+                                             "<run>/evaluation-<checksum>.json).")) -> None:
     """Tables I and II metrics of a trained run on every split (writes <run>/evaluation.json)."""
     if not (run / "model.pt").exists():
         raise UserError(f"{run}: no model.pt; train first with 'fnlp-bench train --out {run}'")
@@ -147,6 +147,9 @@ def tune(model: str = typer.Option("gnn", help="gnn | mlp | mlp-seq"),
     from fnlp_bench.learn import MODEL_NAMES, tune as run  # lazy: torch (and Optuna when it runs)
 
     check_model(model, MODEL_NAMES)
+    if model == "rule":
+        raise UserError("the rule baseline has no hyperparameters to tune (training chooses its rule on the "
+                        "validation part); tune gnn, mlp or mlp-seq")
     check_out_dir(out, "--out")
     check_data(data)
     emit(run(model, data, trials, storage=storage, study_name=study, out_dir=out, progress=progress, seed=seed,

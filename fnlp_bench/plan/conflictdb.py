@@ -4,7 +4,8 @@ the test whether an NLP (or a prefix of one) contains a subgraph equivalent to a
 A conflict is a variable set ``M`` of some NLP with ``G[M]`` infeasible.  Its *pattern* is the set of
 constraints of ``G[M]``, each written as ``(signature, ((kind, entity, label), ...))``: the signature
 is the constraint's type, subtype, row counts and a canonical form of all its constant parameters
-(except the ``_``-prefixed entries the solver caches in them, functions of the others: reference poses, boxes, table frames, collision masks, parent frames with the robot or object they
+(except the ``_``-prefixed entries the solver caches in them, functions of the others: reference
+poses, boxes, table frames, collision masks, parent frames with the robot or object they
 read); each variable is its kind (``q`` / ``A`` / ``a``), its entity and the *rank* of its keyframe
 among the keyframes of ``M`` (keyframes renamed by order).
 

@@ -8,7 +8,10 @@
   0.20 m long because a top/top handover of the 0.15 m block is infeasible (two hands above it;
   tests/solve/test_solve.py) and the planner's actions use top grasps only.
 * ``obstacle``: two obstacles fill pad0, where b0 must go: one must be moved first (4 actions;
-  b0 fits nowhere between them, beside one of them once the other is gone).
+  b0 fits nowhere between them, beside one of them once the other is gone).  Moving o0 to the
+  table comes first in search order and is feasible, but the solver misses it from the nominal
+  start (1-10 restarts), so methods differ: some store a false conflict for it and plan with o0
+  moved within pad0 (same length; tests/plan/test_planner.py).
 * ``unreachable``: one robot, b0 beyond its reach: no plan at any length (every candidate picks
   b0 from its start pose, one stored conflict prunes them all).
 """

@@ -174,7 +174,8 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
     ``method``: a key of :data:`PLANNER_METHODS`; the GNN methods need ``run`` (a training run
     directory) or a ready ``scorer`` (``nlp -> p_feasible per variable``).  Stops with the first
     feasible candidate (``status="plan"``), when every candidate up to ``max_length`` is refuted
-    (``"no-plan"``) or after ``time_budget_s`` (``"budget"``, checked between candidates).
+    (``"no-plan"``) or after ``time_budget_s`` (``"budget"``, checked before every expansion of
+    the search and every candidate; a running extraction is not interrupted).
     ``progress(result)`` is called after each candidate.
     """
     limit_blas_threads()

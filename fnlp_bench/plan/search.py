@@ -99,7 +99,8 @@ class CandidateSearch:
                 self.stats.candidates += 1
                 yield ()
             return
-        stack: list[tuple[SymbolicState, list[Action]]] = [(self.start, actions_from(self.start, self.scene, self.goal))]
+        first = actions_from(self.start, self.scene, self.goal)
+        stack: list[tuple[SymbolicState, list[Action]]] = [(self.start, first)]
         while stack:
             if self._cut_to is not None:  # the prefix of _cut_to actions is dead
                 k = self._cut_to

@@ -54,7 +54,10 @@ def test_evaluation_on_other_data_is_refused_unless_asked(datasets, run, tmp_pat
     assert (run / "evaluation.dataset").read_text().strip() == dataset_checksum(a)
     other = evaluate_run(run, b, splits=["actions"], write=True, other_data=True)
     assert set(other) == {"actions"} and other["actions"]["n_nlps"] == 2
-    assert (run / "evaluation.dataset").read_text().strip() == dataset_checksum(b)  # the data scored
+    side = f"evaluation-{dataset_checksum(b)[:12]}"  # written beside, the run's own evaluation kept
+    assert (run / f"{side}.dataset").read_text().strip() == dataset_checksum(b)
+    assert json.loads((run / f"{side}.json").read_text()) == other
+    assert (run / "evaluation.dataset").read_text().strip() == dataset_checksum(a)
     assert ev["actions"]["n_nlps"] == 2
     assert check_run_data(run, dataset_checksum(a))["same_data"] is True
     assert check_run_data(run, dataset_checksum(b), other_data=True)["same_data"] is False
@@ -193,5 +196,6 @@ def test_cli_train_and_evaluate_values_and_refusals(datasets, tmp_path):
     r = _cli("evaluate", "--run", out, "--data", b, "--other-data")
     assert r.returncode == 0, r.stderr
     ev = json.loads(r.stdout)
-    assert ev["actions"]["n_nlps"] == 2 and (out / "evaluation.dataset").read_text().strip() == dataset_checksum(b)
-    assert json.loads((out / "evaluation.json").read_text()) == ev
+    side = f"evaluation-{dataset_checksum(b)[:12]}"
+    assert ev["actions"]["n_nlps"] == 2 and (out / f"{side}.dataset").read_text().strip() == dataset_checksum(b)
+    assert json.loads((out / f"{side}.json").read_text()) == ev

@@ -88,8 +88,17 @@ def test_crafted_problems_have_their_known_plan_by_every_method(name, scorer):
             assert r.plan[0].obj in ("o0", "o1")
         v = verify_pruned(scene, r.pruned_samples, n=50)
         assert v["feasible"] == [], (method, v)
-        plans[method] = [str(a) for a in r.plan]
-    assert len({tuple(p) for p in plans.values()}) == 1, plans  # sound conflicts: only the cost differs
+        plans[method] = tuple(str(a) for a in r.plan)
+    if name == "handover":  # the only plan of length 3
+        assert set(plans.values()) == {("pick r0 b0", "handover r0 r1 b0", "place r1 b0 pad1")}, plans
+    else:
+        # Solver misses: the first candidate in search order that moves o0 to the table is feasible
+        # (a witness PyBullet accepts) but its first solve fails at 1-10 restarts; general1's
+        # extraction finds the witness, the other methods' extraction returns a false conflict
+        # (the solver misses on its subsets too) and the next candidate, o0 moved within pad0, is
+        # their plan.  Same length, both checked; which one a method takes is not a property of it.
+        assert set(plans.values()) <= {("pick r0 o0", "place r0 o0 table", "pick r0 b0", "place r0 b0 pad0"),
+                                       ("pick r0 o0", "place r0 o0 pad0", "pick r0 b0", "place r0 b0 pad0")}, plans
 
 
 @pytest.mark.slow

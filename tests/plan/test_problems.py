@@ -30,6 +30,16 @@ def test_committed_mini_set_is_the_generators(mini):
             assert p["first_feasible_length"] >= 2 * len(goal.relations)
 
 
+def test_committed_full_set_is_the_generators_and_starts_with_the_mini_set(mini):
+    full = make_problems("tamp-v1")
+    stored = load_problems("tamp-v1", ROOT)
+    assert [(p["id"], p["goal"], p["scene_json"]) for p in stored] == \
+        [(p["id"], p["goal"], p["scene_json"]) for p in full]
+    by_id = {p["id"]: p for p in full}
+    assert all((by_id[p["id"]]["goal"], by_id[p["id"]]["scene_json"]) == (p["goal"], p["scene_json"]) for p in mini)
+    assert sorted({p["setting"] for p in full}) == ["actions", "blocks", "robots"] and len(full) == 30
+
+
 def test_record_lengths_survives_a_rewrite(tmp_path, mini):
     first = mini[0]["id"]
     path = record_lengths("tamp-mini-v1", {first: 6}, tmp_path, max_length=10)
