@@ -57,7 +57,7 @@ def _markdown_table(header: Sequence[str], body: Sequence[Sequence[str]]) -> str
     return "\n".join(lines)
 
 
-def _write_metric_table(rows: Sequence[Mapping], table: str, out_dir: Path) -> tuple[Path, Path]:
+def _write_metric_table(rows: Sequence[Mapping], table: str, out_dir: Path) -> tuple[Path, Path, Path]:
     mine = [r for r in rows if r["table"] == table]
     m1, m2 = TABLE_METRICS[table]
     paper = _PAPER[table]

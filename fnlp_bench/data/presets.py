@@ -182,7 +182,7 @@ PRESETS: dict[str, Preset] = {
                     "about 8x to label; leaderboard/quick-v6/NOTES.md)"),
         Preset("paper-v3", _standard(4800, 500, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6), shard_size=16,
                budget_calls=800,
-               note="paper-v2's recipe with a held-out test split of 500 NLPs; provisional sizes"),
+               note="paper-v2's recipe with grasp modes (GRASP_MIX_V6) and a held-out test split of 500 NLPs"),
     )
 }
 ALIASES = {"tiny": "tiny-v2", "quick": "quick-v6", "paper": "paper-v3"}

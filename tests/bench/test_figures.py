@@ -5,6 +5,7 @@ tests/bench/test_table3.py)."""
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -14,9 +15,8 @@ from fnlp_bench.bench import (
     FIGURE_DPI, TARGET_ACCURACY, accuracy_figure, leaderboard_record, nlp_figure, plot_accuracy, report,
     scenes_figure, write_record,
 )
-from fnlp_bench.data import SCHEMA_VERSION
 from fnlp_bench.errors import UserError
-from toy_nlp import toy_record
+from toy_nlp import toy_record, write_fake_dataset
 
 
 def _drawn(fig):
@@ -37,10 +37,10 @@ def _titles(fig):
     return out + ([fig._suptitle] if fig._suptitle is not None else [])
 
 
-def _rows(seeds_by_model):
+def _rows(seeds_by_model, splits=("train", "blocks", "val")):
     rows = []
     for model, seeds in seeds_by_model.items():
-        for split in ("train", "blocks", "val"):
+        for split in splits:
             for metric, v in (("acc_feasible", 0.95), ("acc_infeasible", 0.85)):
                 rows.append({"dataset": "fake-v1", "dataset_sha256": "f" * 64, "model": model, "split": split,
                              "table": "table1", "metric": metric, "mean": v, "std": 0.01 if len(seeds) > 1 else None,
@@ -58,12 +58,16 @@ def test_accuracy_figure_says_the_seeds_and_draws_the_target():
         lines = [ln for ln in ax.get_lines() if ln.get_label() == "90 % target"]
         assert len(lines) == 1 and set(lines[0].get_ydata()) == {TARGET_ACCURACY} == {90.0}
         assert ax.get_ylim()[1] > TARGET_ACCURACY
-        assert [t.get_text() for t in ax.get_xticklabels()] == ["Train", "+Blocks"]  # no val
+        # no val; no held-out test split: train is the fit data, and says so
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["Train (fit data)", "+Blocks"]
     r = _drawn(fig)
     for artist in _titles(fig) + [fig.legends[0]]:
         assert _inside(fig, artist, r), artist
     same = accuracy_figure(_rows({"gnn": [0, 1], "mlp": [3, 4]}))
     assert same._suptitle.get_text().endswith("mean ± std over 2 seeds")
+    held_out = accuracy_figure(_rows({"gnn": [0, 1]}, splits=("train", "val", "test", "blocks")))
+    for ax in held_out.axes:  # the held-out test split is the Train column; train (fit data) is not shown
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["Train", "+Blocks"]
 
 
 def test_nlp_figure_title_and_legend_inside():
@@ -115,11 +119,7 @@ def test_png_figures_are_200_dpi_and_vector_formats_work(tmp_path):
 
 
 def _board(tmp_path):
-    data = tmp_path / "data"
-    data.mkdir()
-    (data / "manifest.json").write_text(json.dumps({
-        "schema_version": SCHEMA_VERSION, "files": {}, "counts": {"train": 4},
-        "config": {"preset": {"name": "fake-v1"}, "seed": 3, "fnlp_bench_version": "0.1.0", "schema_version": 1}}))
+    data = write_fake_dataset(tmp_path / "data", {"train": 4})
     lb = tmp_path / "lb"
     for seed in (0, 1):
         run = tmp_path / f"gnn{seed}"
@@ -130,6 +130,7 @@ def _board(tmp_path):
                         "table1": {"acc_feasible": 0.9 + seed / 100, "acc_infeasible": 0.8, "n_feasible": 10},
                         "table2": {"found_over_total": 0.5, "minimal_over_found": 0.5, "n_true_mis": 3}}}
         write_record(leaderboard_record(run, data, ev), lb)
+    shutil.rmtree(data)  # the records' data_dir is gone: report draws no scene renders (fake scenes cannot be)
     return lb
 
 

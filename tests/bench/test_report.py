@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -13,19 +14,10 @@ from fnlp_bench.bench import (
     PAPER_TABLE1, PAPER_TABLE3, aggregate, build_tables, draw_nlp, leaderboard_record, load_records, plot_accuracy,
     report, write_record,
 )
-from fnlp_bench.data import SCHEMA_VERSION, dataset_checksum
-from toy_nlp import toy_record
+from fnlp_bench.data import dataset_checksum
+from toy_nlp import toy_record, write_fake_dataset
 
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-def _fake_dataset(d):
-    d.mkdir(parents=True, exist_ok=True)
-    (d / "manifest.json").write_text(json.dumps({
-        "schema_version": SCHEMA_VERSION, "files": {}, "counts": {"train": 4, "blocks": 2},
-        "config": {"preset": {"name": "fake-v1"}, "seed": 3, "fnlp_bench_version": "0.1.0", "schema_version": 1},
-    }))
-    return d
 
 
 def _fake_run(d, model, seed):
@@ -45,7 +37,7 @@ def _evaluation(af, ai, fo, mf):
 
 @pytest.fixture()
 def board(tmp_path):
-    data = _fake_dataset(tmp_path / "data")
+    data = write_fake_dataset(tmp_path / "data", {"train": 4, "blocks": 2})
     lb = tmp_path / "lb"
     vals = {("gnn", 0): (0.90, 0.80, 0.5, 0.25), ("gnn", 1): (0.94, 0.70, 0.7, 0.75),
             ("mlp", 0): (0.60, 0.50, 0.1, None)}
@@ -87,9 +79,10 @@ def test_tables_written(board, tmp_path):
     lb, _, _ = board
     out = tmp_path / "out"
     paths = build_tables(lb, out)
-    assert set(paths) == {"table1.md", "table1.csv", "table2.md", "table2.csv"}
+    assert set(paths) == {"table1.md", "table1.csv", "table1.json", "table2.md", "table2.csv", "table2.json"}
     md = (out / "table1.md").read_text()
     assert "92.0 ± 2.8" in md and "n=2" in md and "n=1" in md
+    assert "| Train (fit data) |" in md  # no held-out test split: train is the data the models were fitted on
     assert "(94.7, 95.4)" in md  # the paper's GNN Train pair beside ours
     assert "| MLP | ours | n=1 | (60.0, 50.0)" in md
     with open(out / "table1.csv") as fh:
@@ -97,6 +90,10 @@ def test_tables_written(board, tmp_path):
     g = [r for r in rows if (r["model"], r["split"], r["metric"]) == ("gnn", "train", "acc_feasible")][0]
     assert float(g["mean"]) == pytest.approx(0.92) and float(g["std"]) == pytest.approx(0.0282842712)
     assert g["n"] == "2" and float(g["paper"]) == pytest.approx(0.947)
+    js = json.loads((out / "table1.json").read_text())  # the same aggregated rows, with the paper's value
+    j = [r for r in js["rows"] if (r["model"], r["split"], r["metric"]) == ("gnn", "train", "acc_feasible")][0]
+    assert js["table"] == "table1" and j["mean"] == pytest.approx(0.92) and j["n"] == 2
+    assert j["paper"] == pytest.approx(0.947) and j["seeds"] == [0, 1]
     assert "(71.2, 54.1)" in (out / "table2.md").read_text()
     assert "table3.md" not in paths
 
@@ -118,12 +115,14 @@ def test_table3_from_json(board):
 
 
 def test_accuracy_figure_and_report_without_data(board):
-    lb, _, _ = board
+    lb, data, _ = board
     p = plot_accuracy(load_records(lb), lb / "figures" / "acc.png")
     assert p.read_bytes()[:8] == PNG
-    paths = report(lb, data_dir=None)  # the records' data_dir has no splits: figures needing NLPs are skipped
+    shutil.rmtree(data)  # the records' data_dir is gone: the figures needing NLPs are skipped
+    paths = report(lb, data_dir=None)
     assert (lb / "figures" / "accuracy.png").read_bytes()[:8] == PNG
     assert {"table1.md", "table2.csv", "accuracy.png"} <= set(paths)
+    assert not any(k.startswith(("scene_", "fig4_", "fnlp_graph")) for k in paths)
 
 
 def test_draw_nlp(tmp_path):

@@ -116,9 +116,12 @@ def test_cli_predict_score_report(tiny, evaluation, tmp_path, capsys):
     build_tables(board, board)  # the tables of fnlp-bench report (without its slow figures)
     table1 = (board / "table1.md").read_text()
     assert "| outside-gnn | submitted | n=1 |" in table1
-    with pytest.raises(UserError, match="baselines"):
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as e:  # the CLI's top-level handler: one line "error: ...", exit 2
         app(["score", "--data", str(data), "--predictions", str(out), "--name", "gnn", "--no-record"],
             standalone_mode=False)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("error: ") and "baselines" in err and err.count("\n") == 1
 
 
 def test_subset_of_splits_and_val(tiny, evaluation, pred_file):
@@ -203,8 +206,8 @@ def test_evaluator_knows_its_dataset(tiny, pred_file):
     data, _ = tiny
     for name in ("quick", "quick-v6"):
         ev = Evaluator(name)
-        assert ev.dataset == "quick-v6" and ev.splits == {"train": 480, "test": 192, "blocks": 192, "robots": 192,
-                                                          "actions": 192}
+        assert ev.dataset == "quick-v6" and ev.splits == {"train": 480, "test": 128, "blocks": 128, "robots": 128,
+                                                          "actions": 64}
         assert "quick-v6" in ev.expected_input_format and PREDICTIONS_FORMAT in ev.expected_input_format
         assert "p_feasible" in ev.expected_input_format and "FEASIBLE" in ev.expected_input_format
         assert "acc_infeasible" in ev.expected_output_format and "found_over_total" in ev.expected_output_format
@@ -224,9 +227,9 @@ def test_evaluate_split_val_and_unknown_split(tiny, evaluation, pred_file):
     train = load_predictions(pred_file, data, ["train"])["train"]
     got = Evaluator().evaluate_split(data, "val", train)
     assert got["split"] == "val" and got["table1"] == evaluation["val"]["table1"]
-    with pytest.raises(UserError, match="no split 'test'; its splits: actions, blocks, robots, train .*'val', the "
-                                        "validation part of 'train'"):
-        Evaluator().evaluate_split(data, "test", train)
+    with pytest.raises(UserError, match="no split 'held-out'; its splits: actions, blocks, robots, test, train "
+                                        ".*'val', the validation part of 'train'"):
+        Evaluator().evaluate_split(data, "held-out", train)
 
 
 def test_outside_record_needs_a_name(tiny, evaluation, tmp_path):

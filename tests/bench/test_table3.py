@@ -100,4 +100,4 @@ def test_report_with_dataset(tiny, t3, tmp_path):
         assert open(paths[k], "rb").read(8) == PNG, k
     assert "(1.00, 1.00)" in (lb / "table3.md").read_text()
     rec = json.loads(next((lb / "runs").glob("gnn-seed0-*.json")).read_text())
-    assert rec["dataset"]["preset"] == "tiny-v1" and rec["params"] > 0
+    assert rec["dataset"]["preset"] == "tiny-v2" and rec["params"] > 0
