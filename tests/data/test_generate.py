@@ -43,7 +43,9 @@ def test_registry_is_consistent():
         assert 0 < p.n_val() < p.splits["train"].n
     assert get_preset("quick").name == "quick-v6" and "test" not in PRESETS["quick-v5"].splits
     assert SPLITS.index("test") == 4  # appended: the older splits' instance seeds do not move
-    assert "grasp_modes" not in PRESETS["quick-v6"].to_dict()["splits"]["train"]
+    assert "grasp_modes" not in PRESETS["quick-v5"].to_dict()["splits"]["train"]  # the old draw: left out
+    assert PRESETS["quick-v6"].splits["train"].grasp_mix() == {"pick": {"top": 1.0, "flip": 1.0},
+                                                               "handover": {"top": 1.0, "side": 1.0, "side-flip": 1.0}}
     assert get_preset("paper").splits["train"].n == 4800
     assert get_preset("paper").splits["actions"].length == (8, 10)
     assert get_preset("quick").splits["robots"].robots == 3
