@@ -13,7 +13,7 @@ and schema-valid fake records for tests (:mod:`~fnlp_bench.data.fake`).  File la
 from fnlp_bench.data.fake import make_fake_records
 from fnlp_bench.data.generate import (
     CONNECT_TIMEOUT_S, check_scheduler, check_workers, finalize, generate, host_env, instance_seed, make_record,
-    n_limited, n_shards, run_shard, shard_done, shard_name,
+    n_limited, nlp_fields, n_shards, run_shard, shard_done, shard_name,
 )
 from fnlp_bench.data.hdf5 import write_hdf5_cache
 from fnlp_bench.data.io import commit, sha256_file, temp_path, write_text_atomic
@@ -33,7 +33,7 @@ __all__ = [
     # presets
     "SPLITS", "SPLIT_TITLES", "PRESETS", "ALIASES", "Preset", "SplitSpec", "get_preset",
     # generation and validation
-    "generate", "finalize", "make_record", "instance_seed", "run_shard", "shard_done", "shard_name", "n_shards",
+    "generate", "finalize", "make_record", "nlp_fields", "instance_seed", "run_shard", "shard_done", "shard_name", "n_shards",
     "n_limited", "validate",
     # generation on a Dask cluster (docs/cluster.md)
     "CONNECT_TIMEOUT_S", "check_scheduler", "check_workers", "host_env",

@@ -64,6 +64,32 @@ def instance_seed(seed: int, split: str, index: int) -> int:
     return int(ss.generate_state(1, dtype=np.uint64)[0] >> np.uint64(2))
 
 
+def nlp_fields(nlp, scene, actions) -> dict:
+    """The fields of a stored record that describe the NLP itself (docs/dataset.md): ``scene_json``,
+    ``actions``, ``n_keyframes``, ``variables``, ``features``, ``constraints`` (the rest of a record
+    is its id, seed and labels)."""
+    idx = nlp._index
+    return {
+        "scene_json": scene.to_json(),
+        "actions": [str(a) for a in actions],
+        "n_keyframes": nlp.n_keyframes,
+        "variables": {
+            "name": [v.name for v in nlp.variables],
+            "kind": [v.kind for v in nlp.variables],
+            "cls": [v.cls for v in nlp.variables],
+            "t": [int(v.t) for v in nlp.variables],
+            "entity": [v.entity for v in nlp.variables],
+            "dim": [int(v.dim) for v in nlp.variables],
+        },
+        "features": nlp.features(),
+        "constraints": {
+            "type": [c.type for c in nlp.constraints],
+            "subtype": [c.subtype for c in nlp.constraints],
+            "variables": [[idx[u] for u in c.variables] for c in nlp.constraints],
+        },
+    }
+
+
 def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict, dict]:
     """Generate and label one NLP; returns ``(record, timing)``."""
     # lazy: the labeller loads SciPy, whose BLAS reads OPENBLAS_NUM_THREADS once, when it loads;
@@ -89,23 +115,7 @@ def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict
         "split": split,
         "index": int(index),
         "seed": int(s),
-        "scene_json": scene.to_json(),
-        "actions": [str(a) for a in actions],
-        "n_keyframes": nlp.n_keyframes,
-        "variables": {
-            "name": [v.name for v in nlp.variables],
-            "kind": [v.kind for v in nlp.variables],
-            "cls": [v.cls for v in nlp.variables],
-            "t": [int(v.t) for v in nlp.variables],
-            "entity": [v.entity for v in nlp.variables],
-            "dim": [int(v.dim) for v in nlp.variables],
-        },
-        "features": nlp.features(),
-        "constraints": {
-            "type": [c.type for c in nlp.constraints],
-            "subtype": [c.subtype for c in nlp.constraints],
-            "variables": [[idx[u] for u in c.variables] for c in nlp.constraints],
-        },
+        **nlp_fields(nlp, scene, actions),
         "feasible": bool(lab.feasible),
         "y": lab.y.astype(np.int8),
         "mis": [sorted(idx[v] for v in m) for m in lab.mis],

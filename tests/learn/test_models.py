@@ -12,7 +12,7 @@ import torch
 
 from fnlp_bench.core.sampling import random_scene, random_sequence
 from fnlp_bench.core.scene import Scene
-from fnlp_bench.data import dataset_statistics, write_hdf5_cache, write_manifest, write_shard
+from fnlp_bench.data import dataset_statistics, nlp_fields, write_hdf5_cache, write_manifest, write_shard
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import (
     ACTION_DIM, EDGE_ARITY, ENTITY_DIM, GNN, MLP, SCENE_DIM, VERBS, Z_TILDE_DIM, FNLPDataset, MLPData, MLPSeq,
@@ -48,13 +48,7 @@ def synthetic_record(split: str, index: int, seed: int = 0, length: int = 4, rea
         y[m] = 0
     return {
         "nlp_id": f"{split}-{index:06d}", "split": split, "index": index, "seed": index,
-        "scene_json": scene.to_json(), "actions": [str(a) for a in actions], "n_keyframes": nlp.n_keyframes,
-        "variables": {"name": [v.name for v in nlp.variables], "kind": [v.kind for v in nlp.variables],
-                      "cls": [v.cls for v in nlp.variables], "t": [int(v.t) for v in nlp.variables],
-                      "entity": [v.entity for v in nlp.variables], "dim": [int(v.dim) for v in nlp.variables]},
-        "features": nlp.features(),
-        "constraints": {"type": [c.type for c in nlp.constraints], "subtype": [c.subtype for c in nlp.constraints],
-                        "variables": [[idx[u] for u in c.variables] for c in nlp.constraints]},
+        **nlp_fields(nlp, scene, actions),
         "feasible": not mis, "y": y, "mis": mis,
         "labelling": {"complete": True, "budget_hit": False, "calls_feasible": 0, "calls_infeasible": 0,
                       "cache_hits": 0, "dropped_false_mis": 0, "certified": [True] * len(mis)},

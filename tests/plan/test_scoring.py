@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from fnlp_bench.core import parse_actions
-from fnlp_bench.data import write_hdf5_cache, write_shard
+from fnlp_bench.data import nlp_fields, write_hdf5_cache, write_shard
 from fnlp_bench.learn import FNLPDataset
 from fnlp_bench.nlp import build_nlp
 from fnlp_bench.plan.crafted import crafted_problem
@@ -14,17 +14,10 @@ from fnlp_bench.plan.scoring import nlp_graph
 
 def _record(nlp, scene, actions, index):
     """A stored record of ``nlp`` as data.generate.make_record writes it (labels: all feasible)."""
-    idx = nlp._index
     n = len(nlp.variables)
     return {
         "nlp_id": f"train-{index:06d}", "split": "train", "index": index, "seed": index,
-        "scene_json": scene.to_json(), "actions": [str(a) for a in actions], "n_keyframes": nlp.n_keyframes,
-        "variables": {"name": [v.name for v in nlp.variables], "kind": [v.kind for v in nlp.variables],
-                      "cls": [v.cls for v in nlp.variables], "t": [int(v.t) for v in nlp.variables],
-                      "entity": [v.entity for v in nlp.variables], "dim": [int(v.dim) for v in nlp.variables]},
-        "features": nlp.features(),
-        "constraints": {"type": [c.type for c in nlp.constraints], "subtype": [c.subtype for c in nlp.constraints],
-                        "variables": [[idx[u] for u in c.variables] for c in nlp.constraints]},
+        **nlp_fields(nlp, scene, actions),
         "feasible": True, "y": np.ones(n, dtype=np.int8), "mis": [],
         "labelling": {"complete": True, "budget_hit": False, "calls_feasible": 1, "calls_infeasible": 0,
                       "cache_hits": 0, "dropped_false_mis": 0, "certified": []},
