@@ -9,6 +9,9 @@ re-checks a witness with PyBullet's own machinery, which shares none of that cod
   relative pose ``a`` under the grasp mode of the frame (``M = R_G C_mode``, position error ≤
   ``FRAME_TOL`` m), and the mode's down axis (top grasps: the grasp z axis; side grasps: minus the
   grasp x axis) must point straight down, so the held object stands upright;
+* for every ``PoseDiff`` with a table or object parent in the subgraph (an object resting on its
+  support), the object must not sink into that support: their PyBullet distance is
+  ``≥ -DISTANCE_TOL`` m (the NLP has no collision row between an object and its own support);
 * for every ``Collision`` constraint of the subgraph, PyBullet's ``getClosestPoints`` distance on
   the real meshes (robot links, boxes) must be ≥ ``-DISTANCE_TOL`` m.  As in the NLP, a robot's
   base links are not checked against the table it stands on, and hand/finger links of two robots
@@ -47,7 +50,8 @@ class CheckReport:
 
 def pybullet_check(c) -> str | None:
     """What this check compares for constraint ``c`` (the type's registered ``pybullet`` entry):
-    ``"frame"`` (a gripper's grasp frame), ``"distance"`` (mesh distance), or None."""
+    ``"frame"`` (a gripper's grasp frame), ``"support"`` (a resting object vs its support),
+    ``"distance"`` (mesh distance), or None."""
     return TYPES[c.type].pybullet.get(c.subtype) if c.type in TYPES else None
 
 
@@ -102,6 +106,14 @@ def check_witness(nlp: FactoredNLP, witness: dict[str, np.ndarray], subset: Iter
                     rep.max_frame_error = max(rep.max_frame_error, err)
                     if err > FRAME_TOL:
                         rep.failures.append(f"keyframe {t}: {robot} grasp frame off by {err:.2e} for {A}")
+                    continue
+                if pybullet_check(c) == "support":
+                    obj, sup = nlp.variable(c.variables[0]).entity, c.params["frame"].entity
+                    d = world.closest_distance(obj, sup, max_d)
+                    rep.n_distances += 1
+                    rep.min_distance = min(rep.min_distance, d)
+                    if d < -DISTANCE_TOL:
+                        rep.failures.append(f"keyframe {t}: {obj} sinks {-d:.4f} m into its support {sup} in PyBullet")
                     continue
                 d = _distance(nlp, world, c, max_d)
                 rep.n_distances += 1

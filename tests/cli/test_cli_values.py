@@ -50,7 +50,8 @@ def test_solve_values_and_witness_file(tmp_path):
     assert 0 <= out["max_violation"] <= 10 * FEASIBILITY_TOL
     pb = out["pybullet_check"]
     assert pb["ok"] is True and pb["failures"] == [] and pb["n_frames"] == 1 and pb["max_frame_error"] <= 1e-4
-    assert pb["n_distances"] == sum(c.type == "Collision" for c in nlp.constraints)
+    assert pb["n_distances"] == sum(c.type == "Collision" or (c.type == "PoseDiff" and c.subtype in ("table", "object"))
+                                    for c in nlp.constraints)  # every collision row and every resting object
     w = {k: np.asarray(v, dtype=float) for k, v in json.loads((tmp_path / "w.json").read_text()).items()}
     assert set(w) == set(nlp.variable_names)
     assert nlp.max_violation(w) == pytest.approx(out["max_violation"], abs=1e-9)  # the witness it reported

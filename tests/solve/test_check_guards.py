@@ -55,22 +55,26 @@ def test_block_sunk_into_the_table_is_a_penetration(solved, depth):
     pen = _amounts([f for f in rep.failures if "object-table(A[b0,2])" in f and f.startswith("keyframe 2")],
                    r"penetrates by ([0-9.]+) m")
     assert pen and pen[0] == pytest.approx(depth, abs=2e-3), rep.failures
-    assert rep.min_distance == pytest.approx(-depth, abs=2e-3)
+    # ... and it sank into its own support, the pad (PyBullet's depth saturates once the block is
+    # through the thin pad, so only "deeper than the pad's clearance" is asserted)
+    sunk = _amounts([f for f in rep.failures if "b0 sinks" in f and "support pad" in f], r"sinks ([0-9.]+) m")
+    assert sunk and sunk[0] > PAD_CLEARANCE, rep.failures
+    assert rep.min_distance <= -sunk[0] + 1e-9
     # a sink below the tolerance passes; the check of a subgraph without A[b0,2] does not see it
     small = _copy(w)
-    small["A[b0,2]"][2] -= PAD_CLEARANCE + DISTANCE_TOL / 4
+    small["A[b0,2]"][2] -= DISTANCE_TOL / 4
     assert check_witness(nlp, small).ok
     assert check_witness(nlp, bad, [n for n in nlp.variable_names if n != "A[b0,2]"]).ok
 
 
-@pytest.mark.xfail(strict=True, reason="missing guard: the NLP has no Collision row of an object and its own "
-                   "support, and check_witness does not re-check PoseDiff/table rows, so a block sunk into "
-                   "the table it stands on passes (reported to the solve/check.py owner)")
 def test_block_sunk_into_its_own_support_is_reported(solved):
     nlp, w = solved
     bad = _copy(w)
     bad["A[b0,0]"][2] -= 0.03  # the block rests on the main table at keyframe 0
-    assert not check_witness(nlp, bad).ok
+    rep = check_witness(nlp, bad)
+    sunk = [f for f in rep.failures if "b0 sinks" in f and "into its support" in f]
+    assert not rep.ok and sunk, rep.failures
+    assert float(sunk[0].split("sinks ")[1].split(" m")[0]) == pytest.approx(0.03, abs=2e-3)
 
 
 @pytest.mark.parametrize("axis,delta", [(0, 0.01), (1, -0.004), (2, 0.002), (3, 0.02)])
@@ -120,8 +124,9 @@ def test_pybullet_check_maps_constraints_to_their_check(solved):
     nlp, _ = solved
     kinds = {(c.type, c.subtype): pybullet_check(c) for c in nlp.constraints}
     assert kinds[("PoseDiff", "gripper")] == "frame"
+    assert kinds[("PoseDiff", "table")] == "support"
     assert all(k == "distance" for (t, _), k in kinds.items() if t == "Collision")
-    assert all(k is None for (t, s), k in kinds.items() if t != "Collision" and (t, s) != ("PoseDiff", "gripper"))
+    assert all(k is None for (t, s), k in kinds.items() if t not in ("Collision", "PoseDiff"))
 
     class Unknown:
         type, subtype = "NoSuchType", ""

@@ -59,4 +59,4 @@ def residual_posediff(c: Constraint, args) -> np.ndarray:
 
 POSEDIFF = register(ConstraintType("PoseDiff", __name__, eval_posediff, residual_posediff, arity=3,
                                    edge_subtypes=("gripper", "object", "table"), colour="tab:orange",
-                                   pybullet={"gripper": "frame"}))
+                                   pybullet={"gripper": "frame", "table": "support", "object": "support"}))
