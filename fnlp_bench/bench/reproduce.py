@@ -51,7 +51,7 @@ from fnlp_bench.learn import MODEL_NAMES, default_config, run_data, train
 __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"]
 
 #: planning problem set of the planner table (``tamp=True``) per preset family
-TAMP_PROBLEMS = {"tiny": "tamp-mini-v1", "quick": "tamp-v1", "paper": "tamp-v1"}
+TAMP_PROBLEMS = {"tiny": "tamp-mini-v2", "quick": "tamp-v2", "paper": "tamp-v2"}
 
 #: seeds and Table-III sizes per preset family
 PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},

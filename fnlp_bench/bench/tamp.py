@@ -5,6 +5,11 @@ total planning time, and the paper's numbers beside ours: :func:`run_tamp`, :fun
 
 The soundness of pruning is counted too: ``verify`` pruned prefixes per setting (spread over every
 run) are solved, each must be infeasible (footer of the table).
+
+``workers > 1`` plans the (goal, method) pairs in that many spawned processes, one BLAS and one
+torch thread each (each loads the run's GNN once); every number but the times is the same as with
+one process, and each time is that of one process on one core, as long as the machine has a free
+core per worker.
 """
 
 from __future__ import annotations
@@ -12,8 +17,10 @@ from __future__ import annotations
 import csv
 import io
 import json
+import multiprocessing as mp
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -22,6 +29,7 @@ from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
 from fnlp_bench.plan import GNN_METHODS, plan, planner_method, verify_pruned
 from fnlp_bench.plan.problems import SETTINGS, load_problems
+from fnlp_bench.solve import limit_blas_threads
 
 __all__ = ["PAPER_TAMP", "run_tamp", "write_tamp", "first_feasible_lengths"]
 
@@ -32,39 +40,78 @@ PAPER_TAMP: dict[str, dict[str, tuple[float, int]]] = {
 }
 
 
-def run_tamp(run: Path | str | None, problems: str = "tamp-v1", methods: Sequence[str] = ("gnn+e", "expert"),
+_WORKER_SCORER = None  # a worker process's GNN scorer (:func:`_init_worker`)
+
+
+def _init_worker(run: str | None) -> None:
+    global _WORKER_SCORER
+    import torch  # lazy: a worker process sets its own torch threads
+
+    limit_blas_threads()
+    torch.set_num_threads(1)
+    if run is not None:
+        from fnlp_bench.plan.scoring import GNNScorer  # lazy: torch
+
+        _WORKER_SCORER = GNNScorer(run)
+        torch.set_num_threads(1)  # the run's config may ask for more
+
+
+def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed: int, scorer=None) -> dict:
+    """One (problem, method): the plan summary (no conflicts) with id, setting and pruned samples."""
+    scene = Scene.from_json(p["scene_json"])
+    goal = parse_goal(p["goal"], scene)
+    r = plan(scene, goal, method, scorer=_WORKER_SCORER if scorer is None else scorer, max_length=max_length,
+             time_budget_s=time_budget_s, seed=seed)
+    s = r.summary()
+    s.pop("conflicts")
+    s.update(id=p["id"], setting=p["setting"], pruned_samples=[list(x) for x in r.pruned_samples])
+    return s
+
+
+def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequence[str] = ("gnn+e", "expert"),
              *, limit: int | None = None, time_budget_s: float = 300.0, max_length: int = 10, verify: int = 50,
-             seed: int = 0, root: Path | str = "datasets/problems",
+             seed: int = 0, root: Path | str = "datasets/problems", workers: int = 1,
              progress: Callable[[str], None] | None = None) -> dict:
     """Plan every goal of ``problems`` with every method; per (setting, method) sums (module docstring)."""
     ms = [planner_method(m) for m in methods]
+    if int(workers) < 1:
+        raise UserError(f"workers must be >= 1, got {workers}")
     scorer = None
-    if any(m in GNN_METHODS for m in ms):
+    gnn = any(m in GNN_METHODS for m in ms)
+    if gnn:
         from fnlp_bench.plan.scoring import GNNScorer  # lazy: torch
 
         if run is None:
             raise UserError("the gnn methods need a trained GNN run; pass --run RUN_DIR")
-        scorer = GNNScorer(run)
+        scorer = GNNScorer(run)  # also checks the run before any worker starts
     probs = load_problems(problems, root)
     t0 = time.perf_counter()
+    tasks = [(p, m) for setting in SETTINGS for p in [q for q in probs if q["setting"] == setting][:limit]
+             for m in ms]
+
+    def report(s: dict) -> None:
+        if progress is not None:
+            progress(f"[tamp] {s['id']} {s['method']}: {s['status']} length {s['length']}, {s['extraction_nlps']} "
+                     f"extraction NLPs, {s['extraction_time_s']:.1f} s extraction, {s['total_time_s']:.1f} s total")
+
+    done: dict[int, dict] = {}
+    if int(workers) == 1:
+        for i, (p, m) in enumerate(tasks):
+            done[i] = _plan_one(p, m, max_length, time_budget_s, seed, scorer)
+            report(done[i])
+    else:
+        with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn"),
+                                 initializer=_init_worker, initargs=(str(run) if gnn else None,)) as ex:
+            futs = {ex.submit(_plan_one, p, m, max_length, time_budget_s, seed): i for i, (p, m) in enumerate(tasks)}
+            for f in as_completed(futs):
+                done[futs[f]] = f.result()
+                report(done[futs[f]])
     per_goal: list[dict] = []
     samples: dict[str, list] = {s: [] for s in SETTINGS}
-    for setting in SETTINGS:
-        items = [p for p in probs if p["setting"] == setting][:limit]
-        for p in items:
-            scene = Scene.from_json(p["scene_json"])
-            goal = parse_goal(p["goal"], scene)
-            for m in ms:
-                r = plan(scene, goal, m, scorer=scorer, max_length=max_length, time_budget_s=time_budget_s,
-                         seed=seed)
-                s = r.summary()
-                s.pop("conflicts")
-                s.update(id=p["id"], setting=setting)
-                per_goal.append(s)
-                samples[setting].extend((p["scene_json"], x) for x in r.pruned_samples)
-                if progress is not None:
-                    progress(f"[tamp] {p['id']} {m}: {r.status} length {r.length}, {r.extraction_nlps} extraction "
-                             f"NLPs, {r.extraction_time_s:.1f} s extraction, {r.total_time_s:.1f} s total")
+    for i, (p, _) in enumerate(tasks):
+        s = done[i]
+        samples[p["setting"]].extend((p["scene_json"], tuple(x)) for x in s.pop("pruned_samples"))
+        per_goal.append(s)
     rows = []
     for setting in SETTINGS:
         for m in ms:
@@ -110,7 +157,7 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v1", methods: Sequenc
             tot["feasible"] += v["feasible"]
         soundness[setting] = tot
     return {"problems": problems, "run": None if run is None else str(run), "methods": ms, "limit": limit,
-            "time_budget_s": time_budget_s, "max_length": max_length, "rows": rows, "per_goal": per_goal,
+            "workers": int(workers), "time_budget_s": time_budget_s, "max_length": max_length, "rows": rows, "per_goal": per_goal,
             "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}
 
 

@@ -63,18 +63,19 @@ def plan(scene: Path = typer.Option(..., "--scene", help="Scene JSON (fnlp-bench
 
 
 def tamp(run: Optional[Path] = RUN_OPT,
-         problems: str = typer.Option("tamp-v1", "--problems", help="A planning problem set (datasets/problems/NAME)."),
+         problems: str = typer.Option("tamp-v2", "--problems", help="A planning problem set (datasets/problems/NAME)."),
          methods: str = typer.Option("gnn+e,gnn+g1,expert,general2", help="Comma-separated planner methods."),
          version: Optional[str] = typer.Option(None, help="Leaderboard folder (default: the run's dataset preset)."),
          out_root: Path = typer.Option(Path("leaderboard"), "--out-root", help="Leaderboard root folder."),
          limit: Optional[int] = typer.Option(None, help="Only the first N goals per setting."),
          time_budget: float = typer.Option(300.0, "--time-budget", help="Seconds per goal and method."),
-         verify: int = typer.Option(50, help="Pruned candidates solved for the soundness count.")) -> None:
+         verify: int = typer.Option(50, help="Pruned candidates solved for the soundness count."),
+         workers: int = typer.Option(1, help="Processes planning (goal, method) pairs, one core each.")) -> None:
     """The planner table (paper §V-E): leaderboard/VERSION/tamp.{md,csv,json}."""
     from fnlp_bench.bench.tamp import run_tamp, write_tamp  # lazy: scipy, torch
 
     ms = [m.strip() for m in methods.split(",") if m.strip()]
-    result = run_tamp(run, problems, ms, limit=limit, time_budget_s=time_budget, verify=verify,
+    result = run_tamp(run, problems, ms, limit=limit, time_budget_s=time_budget, verify=verify, workers=workers,
                       progress=lambda s: typer.echo(s, err=True))
     paths = write_tamp(result, out_root, version)
     emit({"written": [str(p) for p in paths], "rows": result["rows"]})

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from fnlp_bench import __version__
 from fnlp_bench.errors import UserError
@@ -484,6 +485,13 @@ def _finalize(out: Path, preset: Preset, seed: int, splits: list[str], results: 
     }
     partial = {s: {"nlps": wanted[s], "of": preset.split(s).n} for s in sorted(wanted)
                if wanted[s] < preset.split(s).n}
-    write_text_atomic(out / CARD_NAME, card_text(sorted(wanted)))
+    rows: dict[str, dict[str, int]] = {}
+    for f in files:  # per table and split, the rows of its (verified) shard files
+        if f.startswith(f"{SHARDS_DIR}/"):
+            t, name = f.split("/")[1:3]
+            s = name.rsplit("-", 1)[0]
+            rows.setdefault(t, {}).setdefault(s, 0)
+            rows[t][s] += pq.ParquetFile(out / f).metadata.num_rows
+    write_text_atomic(out / CARD_NAME, card_text(sorted(wanted), rows))
     return write_manifest(out, _config(preset, seed), files, counts, stats, partial=partial or None)
 

@@ -68,18 +68,28 @@ def check_not_flat(directory: Path) -> None:
                 raise UserError(flat_layout_message(directory, old))
 
 
-def card_text(splits: list[str]) -> str:
+#: rows per batch Hugging Face ``datasets`` reads (its default, the first row group's size, is 0 for
+#: an empty shard file, e.g. a shard with no MIS, and ``load_dataset`` then fails)
+CARD_BATCH_SIZE = 4096
+
+
+def card_text(splits: list[str], rows: dict[str, dict[str, int]] | None = None) -> str:
     """The dataset card ``README.md`` of a generated folder: a Hugging Face ``configs:`` header
-    mapping each table to its files, split by split, so ``datasets.load_dataset("parquet",
-    data_dir=DIR, name=TABLE)`` (or ``load_dataset(DIR, TABLE)``) reads one table."""
+    mapping each table to its files, split by split, so ``datasets.load_dataset(DIR, TABLE)``
+    reads one table (``load_dataset("parquet", data_dir=...)`` does not read the card: it mixes the
+    tables of ``DIR``, and in ``DIR/shards/TABLE`` it keeps only the files named train/test).
+    ``rows[table][split]``: row counts; a split with no row of a table is left out of that table's
+    config (``datasets`` refuses an empty split)."""
     lines = ["---", "configs:"]
     for t in TABLES:
         lines.append(f"- config_name: {t}")
         if t == TABLES[0]:
             lines.append("  default: true")
+        lines.append(f"  batch_size: {CARD_BATCH_SIZE}")
         lines.append("  data_files:")
         for s in splits:
-            lines += [f"  - split: {s}", f"    path: {SHARDS_DIR}/{t}/{s}-*.parquet"]
+            if rows is None or rows.get(t, {}).get(s, 1):
+                lines += [f"  - split: {s}", f"    path: {SHARDS_DIR}/{t}/{s}-*.parquet"]
     lines += ["---", "",
               "# fnlp-bench dataset", "",
               "Written by `fnlp-bench generate`; format: `docs/dataset.md` of fnlp-bench "

@@ -27,12 +27,19 @@ def _table_frame(scene: Scene, name: str) -> Frame:
     return Frame("table", -1, (t.x, t.y, t.top_z, t.yaw), name)
 
 
-def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> FactoredNLP:
+def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True, *, from_keyframe: int = 0) -> FactoredNLP:
     """Build the keyframe Factored-NLP of ``actions`` in ``scene``.
 
     Raises :class:`UserError` if the sequence is not symbolically valid.  With ``x0=True`` the
     solver's nominal initial values are computed (:mod:`fnlp_bench.nlp.initial_values`).
+    ``from_keyframe=k`` leaves out every constraint whose newest keyframe is before ``k`` (all
+    variables stay): the constraints of keyframe ``t`` depend on the states up to ``t`` and action
+    ``t`` only, so this is the tail of the full NLP, for the planner's prefix index
+    (:mod:`fnlp_bench.plan.conflictdb`); such a partial NLP is not solvable (needs ``x0=False``).
     """
+    if from_keyframe and x0:
+        raise ValueError("a partial NLP (from_keyframe > 0) has no initial values; pass x0=False")
+    k0 = int(from_keyframe)
     scene.validate()
     actions = tuple(actions)
     states = simulate(scene, actions)
@@ -91,13 +98,14 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
         return Frame("object", len(args) - 1, None, parent)
 
     for r in robots:
-        cons.append(ref.home(vname("q", r, 0)))
+        if k0 == 0:
+            cons.append(ref.home(vname("q", r, 0)))
 
     for o in objects:
         obj = scene.object(o)
         sx, sy, sz = obj.size
         start = np.array([obj.start[0], obj.start[1], sz / 2, obj.start[2]])
-        for t in range(T + 1):
+        for t in range(k0, T + 1):
             a_t = vname("a", o, t)
             cls = obj_cls(o, t)
             if cls == "rel_ref":
@@ -130,7 +138,7 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True) -> Facto
     all_pairs = np.array([(i, j) for i in range(n_sph) for j in range(n_sph)])
     nohand_pairs = all_pairs[~(hand[all_pairs[:, 0]] & hand[all_pairs[:, 1]])]
     full_mask = np.ones(n_sph, dtype=bool)
-    for t in range(T + 1):
+    for t in range(k0, T + 1):
         act = actions[t - 1] if t >= 1 else None
         # contacts by design at keyframe t
         touching: set[frozenset[str]] = set()

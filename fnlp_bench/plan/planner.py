@@ -109,7 +109,8 @@ class _Pruner:
     """The search's ``prune`` hook: keeps a :class:`PrefixIndex` of the current prefix in sync and
     asks the database for a pattern that ends at its newest keyframe.  The index entries of a
     prefix's newest keyframe are cached per prefix (iterative deepening revisits prefixes), so an
-    NLP is built only for a prefix not seen before."""
+    NLP is built only for a prefix not seen before, and only its keyframes not seen before
+    (``build_nlp(..., from_keyframe=k)``)."""
 
     def __init__(self, scene: Scene, db: ConflictDB, result: PlanResult) -> None:
         self.scene, self.db, self.result = scene, db, result
@@ -123,7 +124,9 @@ class _Pruner:
             if len(self.entries) > MAX_CACHED_PREFIXES:
                 self.entries.clear()
             missing = [k for k in range(t, len(prefix) + 1) if prefix[:k] not in self.entries]
-            per = PrefixIndex.keyframe_entries(build_nlp(self.scene, prefix, x0=False), missing)
+            # only the missing keyframes' constraints are built (the tail of the prefix's NLP)
+            tail = build_nlp(self.scene, prefix, x0=False, from_keyframe=min(missing))
+            per = PrefixIndex.keyframe_entries(tail, missing)
             for k, e in per.items():
                 self.entries[prefix[:k]] = e
             hit = per[t]

@@ -9,6 +9,15 @@ robot cannot reach the goal pad (:data:`fnlp_bench.core.robot.MAX_REACH` from it
 +Actions a tower on a pad that the robot nearest to the bottom block cannot reach.  Each problem
 records ``first_feasible_length``: the length of the first feasible plan, once a planner run has
 measured it (``None`` until then; :func:`record_lengths`).
+
+``tamp-v1`` stops there, and most of its shortest plans turned out feasible (another robot reaches
+both ends).  ``tamp-v2`` keeps a drawn problem only when its shortest symbolic plan is *refuted*:
+every candidate of the shortest length that has candidates (:class:`~fnlp_bench.plan.search.CandidateSearch`,
+at most :data:`MAX_REFUTED_CANDIDATES`) is solved as the planner solves it and found infeasible
+(:func:`shortest_refuted`), so a planner must learn conflicts to get past that length.  Each
+problem records ``shortest_length`` and ``shortest_candidates``; ``rejected`` counts the draws
+dropped on the way (in the file's header).  Drawing it solves NLPs (minutes), so the committed
+file is what the tables read.
 """
 
 from __future__ import annotations
@@ -20,14 +29,18 @@ from pathlib import Path
 
 import numpy as np
 
-from fnlp_bench.core.goals import parse_goal
+from fnlp_bench.core.actions import initial_state
+from fnlp_bench.core.goals import Goal, parse_goal
 from fnlp_bench.core.robot import MAX_REACH
 from fnlp_bench.core.sampling import random_scene
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError, suggest
+from fnlp_bench.nlp import build_nlp
+from fnlp_bench.plan.search import CandidateSearch, lower_bound
+from fnlp_bench.solve import DEFAULT_RESTARTS, solve
 
 __all__ = ["ProblemSetSpec", "PROBLEM_SETS", "SETTINGS", "make_problems", "write_problems", "load_problems",
-           "problems_dir", "record_lengths"]
+           "problems_dir", "record_lengths", "shortest_refuted", "MAX_REFUTED_CANDIDATES"]
 
 FORMAT = "fnlp-bench-problems/1"
 #: setting -> (robots, blocks, obstacles, goal kind)
@@ -38,18 +51,31 @@ SETTINGS: dict[str, tuple[int, int, int, str]] = {
 }
 
 
+#: at most this many shortest candidates are solved to refute a drawn problem (more: rejected)
+MAX_REFUTED_CANDIDATES = 40
+#: lengths past the symbolic lower bound searched for the shortest candidates
+SHORTEST_SLACK = 2
+
+
 @dataclass(frozen=True)
 class ProblemSetSpec:
     name: str
     n_per_setting: int
     seed: int
     note: str
+    base: str | None = None  #: a smaller set: the first ``n_per_setting`` goals per setting of ``base``
+    refuted: bool = False  #: keep a draw only if its shortest symbolic plan is refuted (module docstring)
 
 
 #: the registry; append only (a name's problems never change)
 PROBLEM_SETS: dict[str, ProblemSetSpec] = {
     "tamp-v1": ProblemSetSpec("tamp-v1", 10, 0, "10 goals per setting, as the paper"),
-    "tamp-mini-v1": ProblemSetSpec("tamp-mini-v1", 2, 0, "the first 2 goals per setting of tamp-v1 (a smoke run)"),
+    "tamp-mini-v1": ProblemSetSpec("tamp-mini-v1", 2, 0, "the first 2 goals per setting of tamp-v1 (a smoke run)",
+                                   base="tamp-v1"),
+    "tamp-v2": ProblemSetSpec("tamp-v2", 10, 1, "10 goals per setting whose shortest symbolic plan is refuted",
+                              refuted=True),
+    "tamp-mini-v2": ProblemSetSpec("tamp-mini-v2", 2, 1, "the first 2 goals per setting of tamp-v2 (a smoke run)",
+                                   base="tamp-v2", refuted=True),
 }
 
 
@@ -95,22 +121,56 @@ def _goal(scene: Scene, kind: str, rng: np.random.Generator) -> str | None:
     return None
 
 
-def make_problems(name: str) -> list[dict]:
-    """The problems of set ``name``: ``{"id", "setting", "scene_json", "goal", "first_feasible_length"}``."""
+def shortest_refuted(scene: Scene, goal: Goal, *, max_candidates: int = MAX_REFUTED_CANDIDATES,
+                     seed: int = 0, restarts: int = DEFAULT_RESTARTS) -> tuple[int, int] | None:
+    """``(L, n)`` when every one of the ``n`` candidates of the shortest length ``L`` that has any
+    (searched up to the symbolic lower bound + :data:`SHORTEST_SLACK`) is infeasible, solved as the
+    planner solves a candidate; None when one is feasible, there are more than ``max_candidates``,
+    or there is none."""
+    L0 = lower_bound(goal, initial_state(scene))
+    cands: list = []
+    for c in CandidateSearch(scene, goal, max_length=L0 + SHORTEST_SLACK).candidates():
+        if cands and len(c) > len(cands[0]):
+            break  # candidates come shortest first: the shortest length is complete
+        cands.append(c)
+        if len(cands) > max_candidates:
+            return None
+    if not cands:
+        return None
+    for c in cands:
+        if solve(build_nlp(scene, c), restarts=restarts, seed=seed).feasible:
+            return None
+    return len(cands[0]), len(cands)
+
+
+def make_problems(name: str, progress=None) -> list[dict]:
+    """The problems of set ``name``: ``{"id", "setting", "scene_json", "goal", "first_feasible_length"}``
+    (refuted sets add ``shortest_length``, ``shortest_candidates``, ``rejected_before``: draws
+    dropped since the previous problem of its setting).  ``progress(str)`` reports refuted sets' draws."""
     spec = _spec(name)
-    base = PROBLEM_SETS["tamp-v1"] if name == "tamp-mini-v1" else spec
+    base = PROBLEM_SETS[spec.base] if spec.base else spec
     out = []
     for k, (setting, (robots, blocks, obstacles, kind)) in enumerate(SETTINGS.items()):
         rng = np.random.default_rng([base.seed, k])
-        found = 0
+        found = rejected = 0
         while found < spec.n_per_setting:
             scene = random_scene(rng, n_robots=robots, n_blocks=blocks, n_obstacles=obstacles)
             goal = _goal(scene, kind, rng)
             if goal is None:
                 continue
-            parse_goal(goal, scene)
+            g = parse_goal(goal, scene)
+            extra = {}
+            if base.refuted:
+                ref = shortest_refuted(scene, g)
+                if progress is not None:
+                    progress(f"[problems] {setting} draw: {goal!r} -> {'refuted at %d (%d candidates)' % ref if ref else 'rejected'}")
+                if ref is None:
+                    rejected += 1
+                    continue
+                extra = {"shortest_length": ref[0], "shortest_candidates": ref[1], "rejected_before": rejected}
+                rejected = 0
             out.append({"id": f"{setting}-{found:02d}", "setting": setting, "scene_json": scene.to_json(indent=None),
-                        "goal": goal, "first_feasible_length": None})
+                        "goal": goal, "first_feasible_length": None, **extra})
             found += 1
     return out
 

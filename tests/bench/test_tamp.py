@@ -38,3 +38,14 @@ def test_tamp_table_on_crafted_problems(tmp_path):
     assert json.loads(paths[0].read_text())["rows"] == res["rows"]
     md = paths[2].read_text()
     assert "| robots | expert | 1 | 1 | 3 |" in md and "Soundness of pruning:" in md
+
+
+def test_workers_change_only_the_times(tmp_path):
+    """Two worker processes plan the same (goal, method) pairs to the same plans and counts."""
+    _problem_set(tmp_path)
+    kw = dict(root=tmp_path, max_length=4, verify=4)
+    one = run_tamp(None, "crafted", ["expert"], **kw)
+    two = run_tamp(None, "crafted", ["expert"], workers=2, **kw)
+    timeless = lambda res: [{k: v for k, v in g.items() if not k.endswith("_s")} for g in res["per_goal"]]
+    assert timeless(one) == timeless(two) and two["workers"] == 2
+    assert one["soundness"] == two["soundness"]

@@ -202,5 +202,27 @@ def test_each_table_folder_reads_as_it_is_with_pandas_and_duckdb(tiny):
     assert card.startswith("---\nconfigs:\n")
     for t in TABLES:
         assert f"- config_name: {t}" in card
-        for s in SPLITS_USED:
-            assert f"  - split: {s}\n    path: shards/{t}/{s}-*.parquet" in card
+        for s in SPLITS_USED:  # a split without rows of a table is left out of that table's config
+            listed = f"  - split: {s}\n    path: shards/{t}/{s}-*.parquet" in card
+            assert listed == bool(read_split(tiny, s)[t].num_rows), (t, s)
+
+
+def test_hugging_face_datasets_loads_every_table_through_the_card(tiny, tmp_path, monkeypatch):
+    """#18: ``datasets.load_dataset(DIR, TABLE)`` reads each table, split by split, with the pandas
+    row counts, including the empty shard files that broke it before the card set ``batch_size``."""
+    monkeypatch.setenv("HF_DATASETS_OFFLINE", "1")
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    datasets = pytest.importorskip("datasets")
+    import pyarrow.parquet as pq
+
+    from fnlp_bench.data import read_split
+
+    d = tmp_path / "copy"  # the loader may leave lock files: keep the shared fixture clean
+    shutil.copytree(tiny, d)
+    empty = [p for p in (d / "shards").rglob("*.parquet") if pq.ParquetFile(p).metadata.num_rows == 0]
+    assert empty, "the fixture should hold an empty shard file (a shard without MIS)"
+    for t in TABLES:
+        ds = datasets.load_dataset(str(d), t, cache_dir=str(tmp_path / "hf"))
+        want = {s: read_split(tiny, s)[t].num_rows for s in SPLITS_USED}
+        assert {s: ds[s].num_rows for s in ds} == {s: n for s, n in want.items() if n}, t  # no empty split
+        assert set(ds[SPLITS_USED[0]].column_names) == set(read_split(tiny, SPLITS_USED[0])[t].column_names)

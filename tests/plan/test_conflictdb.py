@@ -1,5 +1,9 @@
 """The conflict database: prefix NLPs are sub-NLPs, patterns match shifted keyframes, and only sound matches."""
 
+from pathlib import Path
+
+import pytest
+
 from fnlp_bench.core import parse_actions
 from fnlp_bench.nlp import build_nlp
 from fnlp_bench.plan.conflictdb import ConflictDB, PrefixIndex, pattern_of, signature
@@ -43,3 +47,31 @@ def test_prefix_index_pops_back_to_the_same_state():
     idx.add_nlp_keyframe(nlp, 2)
     idx.truncate(1)
     assert idx.index == snap and idx.n_keyframes == 1
+
+
+def test_tail_of_a_prefix_nlp_has_the_full_nlps_keyframe_entries():
+    """build_nlp(..., from_keyframe=k) keeps exactly the constraints of keyframes >= k (the pruner's tail)."""
+    import itertools
+
+    from fnlp_bench.core.goals import parse_goal
+    from fnlp_bench.core.scene import Scene
+    from fnlp_bench.plan.conflictdb import PrefixIndex
+    from fnlp_bench.plan.problems import load_problems
+    from fnlp_bench.plan.search import CandidateSearch
+
+    root = Path(__file__).resolve().parents[2] / "datasets" / "problems"
+    n = 0
+    for p in load_problems("tamp-mini-v1", root):
+        scene = Scene.from_json(p["scene_json"])
+        for c in itertools.islice(CandidateSearch(scene, parse_goal(p["goal"], scene), 7).candidates(), 3):
+            full = build_nlp(scene, c, x0=False)
+            for k in range(len(c) + 1):
+                tail = build_nlp(scene, c, x0=False, from_keyframe=k)
+                assert PrefixIndex.keyframe_entries(tail, range(k, len(c) + 1)) == \
+                    PrefixIndex.keyframe_entries(full, range(k, len(c) + 1))
+                assert {(x.type, x.variables) for x in tail.constraints} == \
+                    {(x.type, x.variables) for x in full.constraints if max(full.variable(u).t for u in x.variables) >= k}
+                n += 1
+    assert n >= 30
+    with pytest.raises(ValueError, match="x0=False"):
+        build_nlp(scene, c, from_keyframe=1)

@@ -9,7 +9,9 @@ import pytest
 from fnlp_bench.core.goals import parse_goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
-from fnlp_bench.plan.problems import load_problems, make_problems, record_lengths, write_problems
+from fnlp_bench.plan.crafted import crafted_problem
+from fnlp_bench.plan.problems import (PROBLEM_SETS, load_problems, make_problems, record_lengths, shortest_refuted,
+                                      write_problems)
 
 ROOT = Path(__file__).resolve().parents[2] / "datasets" / "problems"
 
@@ -52,3 +54,35 @@ def test_record_lengths_survives_a_rewrite(tmp_path, mini):
 def test_unknown_set_is_a_user_error():
     with pytest.raises(UserError, match="unknown problem set 'tamp-v9'"):
         make_problems("tamp-v9")
+
+
+def test_committed_refuted_sets_agree_and_record_their_refutation():
+    """tamp-mini-v2 is tamp-v2's first 2 goals per setting; every problem says which length was refuted."""
+    full, mini = load_problems("tamp-v2", ROOT), load_problems("tamp-mini-v2", ROOT)
+    assert PROBLEM_SETS["tamp-v2"].refuted and len(full) == 30
+    key = lambda p: (p["id"], p["goal"], p["scene_json"], p["shortest_length"], p["shortest_candidates"])
+    by_id = {p["id"]: key(p) for p in full}
+    assert [key(p) for p in mini] == [by_id[p["id"]] for p in mini] and len(mini) == 6
+    for p in full:
+        goal = parse_goal(p["goal"], Scene.from_json(p["scene_json"]))
+        assert p["shortest_length"] >= 2 * len(goal.relations) and p["shortest_candidates"] >= 1
+        if p.get("first_feasible_length") is not None:  # measured: the refuted length was not enough
+            assert p["first_feasible_length"] > p["shortest_length"]
+
+
+def test_shortest_refuted_accepts_out_of_reach_goals_and_rejects_a_feasible_shortest_plan():
+    scene, goal, _ = crafted_problem("handover")  # both 2-action plans are out of reach
+    assert shortest_refuted(scene, parse_goal(goal, scene)) == (2, 2)
+    p = next(p for p in load_problems("tamp-v1", ROOT) if p["id"] == "blocks-00")  # solved at its shortest length
+    scene = Scene.from_json(p["scene_json"])
+    assert p["first_feasible_length"] == 4 and shortest_refuted(scene, parse_goal(p["goal"], scene)) is None
+    assert shortest_refuted(scene, parse_goal(p["goal"], scene), max_candidates=1) is None  # too many to solve
+
+
+@pytest.mark.slow
+def test_refuted_mini_set_is_the_generators():
+    """Redraws tamp-mini-v2 (solves every shortest candidate of every draw: about a minute)."""
+    stored = load_problems("tamp-mini-v2", ROOT)
+    drawn = make_problems("tamp-mini-v2")
+    assert [(p["id"], p["goal"], p["scene_json"], p["shortest_length"]) for p in stored] == \
+        [(p["id"], p["goal"], p["scene_json"], p["shortest_length"]) for p in drawn]
