@@ -343,8 +343,15 @@ class Scene:
         robot base (radius :data:`ROBOT_BASE_RADIUS`); no two tables intersecting; each
         robot base on some table top; and the workspace of :mod:`fnlp_bench.core.limits`
         (counts first, then coordinates, yaws and extents).  The overlap checks take
-        O(n log n) (:meth:`_check_start_overlaps`).
+        O(n log n) (:meth:`_check_start_overlaps`).  A scene is immutable, so a scene that passed
+        once is not checked again (``build_nlp`` validates on every call).
         """
+        if self.__dict__.get("_valid"):
+            return
+        self._validate()
+        object.__setattr__(self, "_valid", True)
+
+    def _validate(self) -> None:
         groups = (("tables", self.tables), ("robots", self.robots), ("objects", self.objects))
         for (group, items), most in zip(groups, (lim.MAX_TABLES, lim.MAX_ROBOTS, lim.MAX_OBJECTS)):
             if len(items) > most:

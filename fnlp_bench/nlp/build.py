@@ -8,6 +8,8 @@ Variables per keyframe (``q``, ``A``, ``a``) and their classes, then the constra
 
 from __future__ import annotations
 
+import functools
+
 from typing import Sequence
 
 import numpy as np
@@ -133,11 +135,7 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True, *, from_
                                    fr.kind, {"frame": fr}))
 
     # collisions
-    n_sph = rb.PANDA_SPHERES.num_spheres
-    hand = np.isin(SPHERE_LINK, HAND_LINKS)
-    all_pairs = np.array([(i, j) for i in range(n_sph) for j in range(n_sph)])
-    nohand_pairs = all_pairs[~(hand[all_pairs[:, 0]] & hand[all_pairs[:, 1]])]
-    full_mask = np.ones(n_sph, dtype=bool)
+    all_pairs, nohand_pairs, full_mask, base_mask = _sphere_sets()
     for t in range(k0, T + 1):
         act = actions[t - 1] if t >= 1 else None
         # contacts by design at keyframe t
@@ -171,7 +169,7 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True, *, from_
                                        {"mask": full_mask, "half": np.asarray(scene.object(o).size) / 2}))
             for tab in scene.tables:
                 on_it = abs(rob.z - tab.top_z) < 1e-6 and _point_on_table(tab, rob.x, rob.y)
-                mask = sphere_mask(SPHERE_LINK, BASE_LINKS) if on_it else full_mask
+                mask = base_mask if on_it else full_mask
                 cons.append(Constraint("Collision", (vname("q", r, t),), 0, 1, "robot-table",
                                        {"mask": mask, "box": (tab.x, tab.y, tab.top_z - tab.size[2] / 2, tab.yaw),
                                         "half": np.asarray(tab.size) / 2, "table": tab.name}))
@@ -188,6 +186,20 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True, *, from_
     if x0:
         nlp.x0 = initial_values(nlp)
     return nlp
+
+
+@functools.lru_cache(maxsize=1)
+def _sphere_sets() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The robot-robot sphere pairs (all; without hand-hand), the full sphere mask and the mask
+    without the base links' spheres: constants, built once and shared read-only by every NLP."""
+    n_sph = rb.PANDA_SPHERES.num_spheres
+    hand = np.isin(SPHERE_LINK, HAND_LINKS)
+    all_pairs = np.array([(i, j) for i in range(n_sph) for j in range(n_sph)])
+    nohand_pairs = all_pairs[~(hand[all_pairs[:, 0]] & hand[all_pairs[:, 1]])]
+    out = (all_pairs, nohand_pairs, np.ones(n_sph, dtype=bool), sphere_mask(SPHERE_LINK, BASE_LINKS))
+    for a in out:
+        a.flags.writeable = False
+    return out
 
 
 def _point_on_table(tab, x: float, y: float) -> bool:

@@ -117,12 +117,15 @@ class PrefixIndex:
         self._added: list[list[tuple]] = []  # per keyframe, the keys added (to pop it again)
 
     @staticmethod
-    def keyframe_entries(nlp: FactoredNLP, keyframes: Iterable[int] | None = None) -> dict[int, list[tuple]]:
+    def keyframe_entries(nlp: FactoredNLP, keyframes: Iterable[int] | None = None,
+                         memo: dict[int, Any] | None = None) -> dict[int, list[tuple]]:
         """Per keyframe ``t`` (all, or those asked), the ``(key, keyframe tuple)`` entries of the
-        constraints of ``nlp`` whose newest keyframe is ``t`` (one pass over the constraints)."""
+        constraints of ``nlp`` whose newest keyframe is ``t`` (one pass over the constraints).
+        ``memo``: canonical forms of parameter arrays by identity, kept across calls (it holds each
+        array, so an id is never reused while it is in the memo)."""
         want = None if keyframes is None else set(keyframes)
         out: dict[int, list[tuple]] = {t: [] for t in (range(nlp.n_keyframes) if want is None else sorted(want))}
-        memo: dict[int, Any] = {}
+        memo = {} if memo is None else memo
         for c in nlp.constraints:
             ps = [_var_parts(nlp, u) for u in c.variables]
             t = max(p[2] for p in ps)

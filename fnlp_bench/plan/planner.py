@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 
 from fnlp_bench.conflicts import CachedOracle, Expert, NeighbourGuard, SolverOracle, Stats, make_algorithm
-from fnlp_bench.core.actions import Action, parse_actions
+from fnlp_bench.core.actions import Action, apply, initial_state, parse_actions
 from fnlp_bench.core.goals import Goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError, suggest
@@ -44,7 +44,7 @@ GNN_METHODS = frozenset({"gnn+e", "gnn+g1"})
 DEFAULT_MAX_LENGTH = 10
 #: pruned prefixes kept per run for the soundness check (:func:`verify_pruned`)
 MAX_PRUNED_SAMPLES = 400
-#: prefixes whose index entries the pruner keeps (cleared when exceeded)
+#: prefix states and transitions whose index entries the pruner keeps (each cleared when exceeded)
 MAX_CACHED_PREFIXES = 200_000
 
 
@@ -107,30 +107,60 @@ class PlanResult:
 
 class _Pruner:
     """The search's ``prune`` hook: keeps a :class:`PrefixIndex` of the current prefix in sync and
-    asks the database for a pattern that ends at its newest keyframe.  The index entries of a
-    prefix's newest keyframe are cached per prefix (iterative deepening revisits prefixes), so an
-    NLP is built only for a prefix not seen before, and only its keyframes not seen before
-    (``build_nlp(..., from_keyframe=k)``)."""
+    asks the database for a pattern that ends at its newest keyframe.
+
+    The index entries of keyframe ``t`` are a function of the *transition* into it: action ``t``,
+    the symbolic state before it, the grasp mode of every held object and the set of objects moved
+    so far (``build_nlp`` reads nothing else for the constraints whose newest keyframe is ``t``; a
+    keyframe index enters only the entries' keyframe tuples, stored relative to ``t``).  So they are
+    cached per transition, and an NLP (only its keyframe ``t``: ``build_nlp(..., from_keyframe=t)``)
+    is built only for a transition not seen before, whatever the history that led to it (tested
+    against full builds in tests/plan/test_planner.py)."""
 
     def __init__(self, scene: Scene, db: ConflictDB, result: PlanResult) -> None:
         self.scene, self.db, self.result = scene, db, result
         self.index = PrefixIndex()
         self.prefix: tuple[Action, ...] = ()
-        self.entries: dict[tuple[Action, ...], list[tuple]] = {}
+        self.by_transition: dict[tuple, list[tuple]] = {}
+        self.states: dict[tuple[Action, ...], tuple] = {}
+        self.memo: dict[int, object] = {}  # canonical forms of shared parameter arrays
+        self.builds = 0
 
-    def _entries(self, prefix: tuple[Action, ...], t: int) -> list[tuple]:
-        hit = self.entries.get(prefix[:t])
+    def _state(self, prefix: tuple[Action, ...]) -> tuple:
+        """(symbolic state, grasp modes of held objects, objects moved) after ``prefix``."""
+        hit = self.states.get(prefix)
         if hit is None:
-            if len(self.entries) > MAX_CACHED_PREFIXES:
-                self.entries.clear()
-            missing = [k for k in range(t, len(prefix) + 1) if prefix[:k] not in self.entries]
-            # only the missing keyframes' constraints are built (the tail of the prefix's NLP)
-            tail = build_nlp(self.scene, prefix, x0=False, from_keyframe=min(missing))
-            per = PrefixIndex.keyframe_entries(tail, missing)
-            for k, e in per.items():
-                self.entries[prefix[:k]] = e
-            hit = per[t]
+            if len(self.states) > MAX_CACHED_PREFIXES:
+                self.states.clear()
+            if not prefix:
+                hit = (initial_state(self.scene), frozenset(), frozenset())
+            else:
+                st, modes, moved = self._state(prefix[:-1])
+                a = prefix[-1]
+                m = dict(modes)
+                if a.kind == "place":
+                    m.pop(a.obj, None)
+                else:
+                    m[a.obj] = a.grasp
+                hit = (apply(st, a, self.scene), frozenset(m.items()), moved | {a.obj})
+            self.states[prefix] = hit
         return hit
+
+    def entries(self, prefix: tuple[Action, ...], t: int) -> list[tuple]:
+        """The :class:`PrefixIndex` entries of keyframe ``t`` of ``prefix`` (``t <= len(prefix)``)."""
+        key = ("start",) if t == 0 else (prefix[t - 1], *self._state(prefix[:t - 1]))
+        rel = self.by_transition.get(key)
+        if rel is None:
+            if len(self.by_transition) > MAX_CACHED_PREFIXES:
+                self.by_transition.clear()
+            self.builds += 1
+            tail = build_nlp(self.scene, prefix[:t], x0=False, from_keyframe=t)
+            if len(self.memo) > MAX_CACHED_PREFIXES:
+                self.memo.clear()
+            ent = PrefixIndex.keyframe_entries(tail, [t], memo=self.memo)[t]
+            rel = [(k, tuple(x - t for x in times)) for k, times in ent]
+            self.by_transition[key] = rel
+        return [(k, tuple(x + t for x in times)) for k, times in rel]
 
     def __call__(self, prefix: tuple[Action, ...]) -> bool:
         if not len(self.db):
@@ -142,7 +172,7 @@ class _Pruner:
             common += 1
         self.index.truncate(common + 1)  # keyframes 0..common
         for t in range(self.index.n_keyframes, len(prefix) + 1):
-            self.index.add_entries(t, self._entries(prefix, t))
+            self.index.add_entries(t, self.entries(prefix, t))
         self.prefix = prefix
         hit = self.db.first_match(self.index) is not None
         if hit and len(self.result.pruned_samples) < MAX_PRUNED_SAMPLES:

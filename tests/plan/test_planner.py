@@ -122,3 +122,32 @@ def test_fifty_pruned_candidates_are_infeasible():
         checked += v["checked"]
         infeasible += v["infeasible"]
     assert checked >= 50 and infeasible == checked
+
+
+def test_pruner_entries_per_transition_are_those_of_the_full_nlp():
+    """The pruner's index entries, cached per transition (action, state, grasp modes, moved set),
+    equal those of each prefix's own full NLP, while most prefixes reuse a cached transition."""
+    import itertools
+    from pathlib import Path
+
+    from fnlp_bench.core.scene import Scene
+    from fnlp_bench.nlp import build_nlp
+    from fnlp_bench.plan.conflictdb import ConflictDB, PrefixIndex
+    from fnlp_bench.plan.planner import PlanResult, _Pruner
+    from fnlp_bench.plan.problems import load_problems
+    from fnlp_bench.plan.search import CandidateSearch
+
+    root = Path(__file__).resolve().parents[2] / "datasets" / "problems"
+    p = next(p for p in load_problems("tamp-mini-v2", root) if p["setting"] == "blocks")
+    scene = Scene.from_json(p["scene_json"])
+    seen: list[tuple] = []
+    search = CandidateSearch(scene, parse_goal(p["goal"], scene), 5, prune=lambda pre: seen.append(pre) or False)
+    list(itertools.islice(search.candidates(), 200))
+    pruner = _Pruner(scene, ConflictDB(), PlanResult("no-plan", "expert", p["goal"], 5))
+    pairs = 0
+    for pre in list(dict.fromkeys(seen))[:400]:
+        full = PrefixIndex.keyframe_entries(build_nlp(scene, pre, x0=False))
+        for t in range(len(pre) + 1):
+            assert pruner.entries(pre, t) == full[t], (pre, t)
+            pairs += 1
+    assert pairs > 1000 and pruner.builds < pairs / 3
