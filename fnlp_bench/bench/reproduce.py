@@ -52,6 +52,8 @@ __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"
 
 #: planning problem set of the planner table (``tamp=True``) per preset family
 TAMP_PROBLEMS = {"tiny": "tamp-mini-v2", "quick": "tamp-v2", "paper": "tamp-v2"}
+#: seconds per goal and method of the planner table (the committed quick-v6 table's budget)
+TAMP_BUDGET_S = 120.0
 
 #: seeds and Table-III sizes per preset family
 PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},
@@ -191,7 +193,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
         else:
             _log(f"[3/4] planner table on {problems}")
             res = run_tamp(runs / "gnn-seed0", problems, ("gnn+e", "gnn+g1", "expert", "general2"),
-                           progress=_log if progress else None)
+                           time_budget_s=TAMP_BUDGET_S, workers=workers, progress=_log if progress else None)
             res["gnn_model_sha256"] = gnn_sha
             write_tamp(res, board.parent, board.name)
 

@@ -26,10 +26,10 @@ import torch
 from fnlp_bench.bench.evaluator import (
     PREDICTIONS_COLUMNS, PREDICTIONS_FORMAT, VAL_NOTE, Evaluator, dataset_preset, predict, validation_ids,
 )
-from fnlp_bench.data import (PRESETS, SPLITS, commit, dataset_splits, load_manifest, read_split, temp_path,
+from fnlp_bench.data import (PRESETS, SPLITS, commit, dataset_checksum, dataset_splits, load_manifest, read_split, temp_path,
                              write_text_atomic)
 from fnlp_bench.errors import UserError
-from fnlp_bench.learn import load_model
+from fnlp_bench.learn import check_run_data, load_model
 
 __all__ = [
     "PredictionRows", "read_predictions", "load_predictions", "write_predictions", "predict_run",
@@ -255,11 +255,13 @@ def write_predictions(predictions: Mapping[str, Mapping[str, np.ndarray]], data_
     return path
 
 
-def predict_run(run_dir: Path | str, data_dir: Path | str,
-                splits: Sequence[str] | None = None) -> dict[str, dict[str, np.ndarray]]:
+def predict_run(run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
+                other_data: bool = False) -> dict[str, dict[str, np.ndarray]]:
     """``{split: {nlp_id: y_pred}}`` of a trained run (:func:`~fnlp_bench.bench.evaluator.predict`), as
-    :func:`~fnlp_bench.bench.evaluator.evaluate_run` predicts them; ``val`` is the validation part of ``train``."""
+    :func:`~fnlp_bench.bench.evaluator.evaluate_run` predicts them; ``val`` is the validation part of ``train``.
+    A run trained on other data is refused unless ``other_data`` (:func:`fnlp_bench.learn.check_run_data`)."""
     splits = scored_splits(data_dir, splits)
+    check_run_data(run_dir, dataset_checksum(data_dir), other_data=other_data)
     model, config = load_model(run_dir)
     if config.threads:
         torch.set_num_threads(int(config.threads))

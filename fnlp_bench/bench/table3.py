@@ -44,7 +44,7 @@ from fnlp_bench.conflicts import (
 )
 from fnlp_bench.core import Scene, parse_actions
 from fnlp_bench.data import dataset_checksum, dataset_splits, iter_records, load_manifest, sha256_file
-from fnlp_bench.learn import load_model
+from fnlp_bench.learn import check_run_data, load_model
 from fnlp_bench.nlp import build_nlp
 from fnlp_bench.solve import DEFAULT_RESTARTS, limit_blas_threads
 
@@ -116,8 +116,12 @@ def model_checksum(run_dir: Path | str) -> str:
 
 def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[str] | None = None,
                n_per_split: int = 100, seed: int = 0, *, methods: Sequence[str] | None = None,
-               restarts: int | None = None, progress: bool = False, guard: bool = True) -> dict:
+               restarts: int | None = None, progress: bool = False, guard: bool = True,
+               other_data: bool = False) -> dict:
     """Table III on ``data_dir`` with the GNN of ``gnn_run_dir`` (see the module docstring).
+
+    A run trained on other data than ``data_dir`` is refused unless ``other_data``
+    (:func:`fnlp_bench.learn.check_run_data`).
 
     ``splits``: default every split of the dataset.  ``seed`` goes to every
     :class:`~fnlp_bench.conflicts.SolverOracle`; ``restarts`` defaults to the dataset preset's (the
@@ -142,6 +146,7 @@ def run_table3(gnn_run_dir: Path | str, data_dir: Path | str, splits: Sequence[s
         except Exception:  # noqa: BLE001
             restarts = DEFAULT_RESTARTS
     splits = list(splits) if splits is not None else dataset_splits(data_dir)
+    check_run_data(gnn_run_dir, dataset_checksum(data_dir), other_data=other_data)
     model, config = load_model(gnn_run_dir)
     if config.threads:
         torch.set_num_threads(int(config.threads))

@@ -24,14 +24,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Callable, Sequence
 
+from fnlp_bench.core.actions import apply, initial_state, parse_actions
 from fnlp_bench.core.goals import parse_goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
 from fnlp_bench.plan import GNN_METHODS, plan, planner_method, verify_pruned
 from fnlp_bench.plan.problems import SETTINGS, load_problems
+from fnlp_bench.plan.search import actions_from
 from fnlp_bench.solve import limit_blas_threads
 
-__all__ = ["PAPER_TAMP", "run_tamp", "write_tamp", "first_feasible_lengths"]
+__all__ = ["PAPER_TAMP", "run_tamp", "write_tamp", "first_feasible_lengths", "plan_disagreements", "search_rank"]
 
 #: paper §V-E: (extraction time s, NLPs solved in extraction), summed over 10 goals per setting
 PAPER_TAMP: dict[str, dict[str, tuple[float, int]]] = {
@@ -134,12 +136,7 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
                 "paper_extraction_time_s": None if paper is None else paper[0],
                 "paper_extraction_nlps": None if paper is None else paper[1],
             })
-    # same plan by every method?
-    disagreements = []
-    for pid in dict.fromkeys(g["id"] for g in per_goal):
-        plans = {g["method"]: g["plan"] for g in per_goal if g["id"] == pid}
-        if len({json.dumps(v) for v in plans.values()}) > 1:
-            disagreements.append({"id": pid, "plans": plans})
+    disagreements = plan_disagreements(per_goal, probs)
     soundness = {}
     for setting, smp in samples.items():
         if not smp:
@@ -159,6 +156,45 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
     return {"problems": problems, "run": None if run is None else str(run), "methods": ms, "limit": limit,
             "workers": int(workers), "time_budget_s": time_budget_s, "max_length": max_length, "rows": rows, "per_goal": per_goal,
             "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}
+
+
+def search_rank(scene: Scene, goal, plan_text: Sequence[str]) -> tuple[int, ...]:
+    """Where a plan comes in the planner's candidate order: (length, then per step the index of its
+    action among :func:`~fnlp_bench.plan.search.actions_from` of the state before it), so that a
+    smaller rank is a candidate the search yields earlier."""
+    acts = parse_actions("\n".join(plan_text), scene)
+    state, rank = initial_state(scene), [len(acts)]
+    for a in acts:
+        rank.append(actions_from(state, scene, goal).index(a))
+        state = apply(state, a, scene)
+    return tuple(rank)
+
+
+def plan_disagreements(per_goal: Sequence[dict], problems: Sequence[dict]) -> list[dict]:
+    """Goals whose methods' plans differ, and why: ``{"id", "plans", "first": methods with the
+    earliest plan in search order, "why": {method: "budget" | "no-plan" | "later"}}``.  Every plan is
+    PyBullet-checked, so a method whose plan is ``later`` refuted an earlier, feasible candidate: a
+    solver miss (an infeasible verdict on a feasible subgraph) stored as a conflict (docs/planning.md)."""
+    by_id = {p["id"]: p for p in problems}
+    out = []
+    for pid in dict.fromkeys(g["id"] for g in per_goal):
+        its = [g for g in per_goal if g["id"] == pid]
+        plans = {g["method"]: g["plan"] for g in its}
+        if len({json.dumps(v) for v in plans.values()}) <= 1:
+            continue
+        scene = Scene.from_json(by_id[pid]["scene_json"])
+        goal = parse_goal(by_id[pid]["goal"], scene)
+        ranks = {m: search_rank(scene, goal, p) for m, p in plans.items() if p is not None}
+        best = min(ranks.values()) if ranks else None
+        why = {}
+        for g in its:
+            m = g["method"]
+            if m not in ranks:
+                why[m] = g["status"]
+            elif ranks[m] != best:
+                why[m] = "later"
+        out.append({"id": pid, "plans": plans, "first": sorted(m for m, r in ranks.items() if r == best), "why": why})
+    return out
 
 
 def first_feasible_lengths(result: dict) -> dict[str, int | None]:
@@ -225,8 +261,10 @@ def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str 
     lines += ["", f"Soundness of pruning: {inf} of {chk} pruned prefixes solved are infeasible ({per_setting}).",
               f"Goals where the methods' plans differ: {len(result['disagreements'])}"
               + ("" if not result["disagreements"] else
-                 " (" + ", ".join(x["id"] for x in result["disagreements"]) + "; a method hit the time budget "
-                 "or a solver miss let a different candidate through)") + ".",
+                 " (" + "; ".join(f"{x['id']}: " + ", ".join(f"{m} {w}" for m, w in x.get("why", {}).items())
+                                  for x in result["disagreements"])
+                 + ").  Every plan found is PyBullet-checked, so \"later\" (a plan after another method's in search "
+                 "order) means that method refuted a feasible candidate: a solver miss stored as a conflict") + ".",
               f"Per-goal time budget {result['time_budget_s']} s, max length {result['max_length']}"
               + (f", first {result['limit']} goals per setting" if result["limit"] else "") + "."]
     pm.write_text("\n".join(lines) + "\n")

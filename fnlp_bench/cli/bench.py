@@ -11,7 +11,7 @@ import typer
 from fnlp_bench.cli.common import (
     DATA_OPT, DEFAULT_LEADERBOARD, WORKERS_OPT, check_data, check_out_dir, check_out_file, emit,
 )
-from fnlp_bench.data import dataset_checksum, dataset_splits, get_preset
+from fnlp_bench.data import dataset_splits, get_preset
 from fnlp_bench.errors import UserError
 
 #: the ``bench`` command group
@@ -81,13 +81,6 @@ OTHER_DATA_OPT = typer.Option(False, "--other-data", help="Use the run on a data
                               "trained on (refused without it).")
 
 
-def check_run_on(run: Path, data: Path, other_data: bool) -> None:
-    """Refuse a run on data it was not trained on unless ``--other-data`` (as ``evaluate`` does)."""
-    from fnlp_bench.learn import check_run_data  # lazy: torch
-
-    check_run_data(run, dataset_checksum(data), other_data=other_data)
-
-
 def predict(run: Path = typer.Option(..., "--run", help="Run folder written by fnlp-bench train."),
             data: Path = DATA_OPT, split: Optional[List[str]] = SPLIT_OPT,
             out: Path = typer.Option(..., "--out", help="Predictions file to write (.parquet or .json)."),
@@ -99,8 +92,7 @@ def predict(run: Path = typer.Option(..., "--run", help="Run folder written by f
         raise UserError(f"{run}: no model.pt; train first with 'fnlp-bench train --out {run}'")
     check_out_file(out, "--out")
     check_data(data)
-    check_run_on(run, data, other_data)
-    preds = predict_run(run, data, split or None)
+    preds = predict_run(run, data, split or None, other_data=other_data)
     path = write_predictions(preds, data, out)
     emit({"out": str(path), "splits": {s: len(p) for s, p in preds.items()},
           "rows": sum(len(y) for y in {k: v for p in preds.values() for k, v in p.items()}.values())})
@@ -166,8 +158,7 @@ def table3(run: Path = typer.Option(..., "--run", help="A GNN run folder."),
         raise UserError(f"{run}: no model.pt; train a GNN first with 'fnlp-bench train --model gnn --out {run}'")
     check_out_file(out, "--out")
     check_data(data)
-    check_run_on(run, data, other_data)
-    res = run_table3(run, data, table_splits(dataset_splits(data)), n, guard=guard)
+    res = run_table3(run, data, table_splits(dataset_splits(data)), n, guard=guard, other_data=other_data)
     write_table3(res, out)
     emit({"out": str(out), "table3": res["table3"]})
 

@@ -214,8 +214,11 @@ def load_problems(name: str, root: Path | str = "datasets/problems") -> list[dic
 def record_lengths(name: str, lengths: dict[str, int | None], root: Path | str = "datasets/problems",
                    max_length: int | None = None) -> Path:
     """Store measured first-feasible plan lengths (``{problem id: length}``, ``None``: no plan up to
-    ``max_length``, proved) in the set's file; a measured problem gets ``"measured_max_length"``."""
-    path = write_problems(name, root)
+    ``max_length``, proved) in the set's file (written first if missing: drawing a refuted set
+    solves NLPs); a measured problem gets ``"measured_max_length"``."""
+    path = problems_dir(root, name) / "problems.json"
+    if not path.is_file():
+        write_problems(name, root)
     doc = json.loads(path.read_text())
     for p in doc["problems"]:
         if p["id"] in lengths:

@@ -49,3 +49,21 @@ def test_workers_change_only_the_times(tmp_path):
     timeless = lambda res: [{k: v for k, v in g.items() if not k.endswith("_s")} for g in res["per_goal"]]
     assert timeless(one) == timeless(two) and two["workers"] == 2
     assert one["soundness"] == two["soundness"]
+
+
+def test_disagreements_name_the_method_whose_plan_comes_later_in_search_order():
+    from fnlp_bench.bench.tamp import plan_disagreements, search_rank
+    from fnlp_bench.core.goals import parse_goal
+
+    scene, goal, _ = crafted_problem("obstacle")
+    g = parse_goal(goal, scene)
+    first = ["pick r0 o0", "place r0 o0 table", "pick r0 b0", "place r0 b0 pad0"]
+    later = ["pick r0 o0", "place r0 o0 pad0", "pick r0 b0", "place r0 b0 pad0"]
+    assert search_rank(scene, g, first) < search_rank(scene, g, later) < search_rank(scene, g, first + first[:2])
+    probs = [{"id": "x", "scene_json": scene.to_json(indent=None), "goal": goal}]
+    per_goal = [{"id": "x", "method": "expert", "plan": later, "status": "plan"},
+                {"id": "x", "method": "gnn+e", "plan": first, "status": "plan"},
+                {"id": "x", "method": "general2", "plan": None, "status": "budget"}]
+    (d,) = plan_disagreements(per_goal, probs)
+    assert d["first"] == ["gnn+e"] and d["why"] == {"expert": "later", "general2": "budget"}
+    assert plan_disagreements(per_goal[1:2], probs) == []
