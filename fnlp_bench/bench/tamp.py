@@ -30,7 +30,7 @@ from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
 from fnlp_bench.plan import GNN_METHODS, plan, planner_method, verify_pruned
 from fnlp_bench.plan.problems import SETTINGS, load_problems
-from fnlp_bench.plan.search import actions_from
+from fnlp_bench.plan.search import TOP_ONLY, actions_from, check_grasp_modes
 from fnlp_bench.solve import limit_blas_threads
 
 __all__ = ["PAPER_TAMP", "run_tamp", "write_tamp", "first_feasible_lengths", "plan_disagreements", "search_rank"]
@@ -58,12 +58,13 @@ def _init_worker(run: str | None) -> None:
         torch.set_num_threads(1)  # the run's config may ask for more
 
 
-def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed: int, scorer=None) -> dict:
+def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed: int, scorer=None,
+              grasp_modes: Sequence[str] = TOP_ONLY) -> dict:
     """One (problem, method): the plan summary (no conflicts) with id, setting and pruned samples."""
     scene = Scene.from_json(p["scene_json"])
     goal = parse_goal(p["goal"], scene)
     r = plan(scene, goal, method, scorer=_WORKER_SCORER if scorer is None else scorer, max_length=max_length,
-             time_budget_s=time_budget_s, seed=seed)
+             time_budget_s=time_budget_s, seed=seed, grasp_modes=grasp_modes)
     s = r.summary()
     s.pop("conflicts")
     s.update(id=p["id"], setting=p["setting"], pruned_samples=[list(x) for x in r.pruned_samples])
@@ -73,9 +74,11 @@ def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed:
 def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequence[str] = ("gnn+e", "expert"),
              *, limit: int | None = None, time_budget_s: float = 300.0, max_length: int = 10, verify: int = 50,
              seed: int = 0, root: Path | str = "datasets/problems", workers: int = 1,
-             progress: Callable[[str], None] | None = None) -> dict:
-    """Plan every goal of ``problems`` with every method; per (setting, method) sums (module docstring)."""
+             grasp_modes: Sequence[str] = TOP_ONLY, progress: Callable[[str], None] | None = None) -> dict:
+    """Plan every goal of ``problems`` with every method; per (setting, method) sums (module docstring).
+    ``grasp_modes``: as :func:`~fnlp_bench.plan.plan`'s."""
     ms = [planner_method(m) for m in methods]
+    grasp_modes = check_grasp_modes(grasp_modes)
     if int(workers) < 1:
         raise UserError(f"workers must be >= 1, got {workers}")
     scorer = None
@@ -99,12 +102,13 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
     done: dict[int, dict] = {}
     if int(workers) == 1:
         for i, (p, m) in enumerate(tasks):
-            done[i] = _plan_one(p, m, max_length, time_budget_s, seed, scorer)
+            done[i] = _plan_one(p, m, max_length, time_budget_s, seed, scorer, grasp_modes)
             report(done[i])
     else:
         with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn"),
                                  initializer=_init_worker, initargs=(str(run) if gnn else None,)) as ex:
-            futs = {ex.submit(_plan_one, p, m, max_length, time_budget_s, seed): i for i, (p, m) in enumerate(tasks)}
+            futs = {ex.submit(_plan_one, p, m, max_length, time_budget_s, seed, None, grasp_modes): i
+                    for i, (p, m) in enumerate(tasks)}
             for f in as_completed(futs):
                 done[futs[f]] = f.result()
                 report(done[futs[f]])
@@ -154,18 +158,19 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
             tot["feasible"] += v["feasible"]
         soundness[setting] = tot
     return {"problems": problems, "run": None if run is None else str(run), "methods": ms, "limit": limit,
-            "workers": int(workers), "time_budget_s": time_budget_s, "max_length": max_length, "rows": rows, "per_goal": per_goal,
+            "workers": int(workers), "grasp_modes": list(grasp_modes), "time_budget_s": time_budget_s,
+            "max_length": max_length, "rows": rows, "per_goal": per_goal,
             "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}
 
 
-def search_rank(scene: Scene, goal, plan_text: Sequence[str]) -> tuple[int, ...]:
+def search_rank(scene: Scene, goal, plan_text: Sequence[str], grasp_modes: Sequence[str] = TOP_ONLY) -> tuple[int, ...]:
     """Where a plan comes in the planner's candidate order: (length, then per step the index of its
     action among :func:`~fnlp_bench.plan.search.actions_from` of the state before it), so that a
     smaller rank is a candidate the search yields earlier."""
     acts = parse_actions("\n".join(plan_text), scene)
     state, rank = initial_state(scene), [len(acts)]
     for a in acts:
-        rank.append(actions_from(state, scene, goal).index(a))
+        rank.append(actions_from(state, scene, goal, grasp_modes).index(a))
         state = apply(state, a, scene)
     return tuple(rank)
 
@@ -184,7 +189,8 @@ def plan_disagreements(per_goal: Sequence[dict], problems: Sequence[dict]) -> li
             continue
         scene = Scene.from_json(by_id[pid]["scene_json"])
         goal = parse_goal(by_id[pid]["goal"], scene)
-        ranks = {m: search_rank(scene, goal, p) for m, p in plans.items() if p is not None}
+        modes = {g["method"]: g.get("grasp_modes", TOP_ONLY) for g in its}
+        ranks = {m: search_rank(scene, goal, p, modes[m]) for m, p in plans.items() if p is not None}
         best = min(ranks.values()) if ranks else None
         why = {}
         for g in its:

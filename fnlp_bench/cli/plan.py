@@ -26,6 +26,8 @@ def plan(scene: Path = typer.Option(..., "--scene", help="Scene JSON (fnlp-bench
          witness_out: Optional[Path] = typer.Option(None, help="Write the plan's witness (JSON) here."),
          actions_out: Optional[Path] = typer.Option(None, help="Write the plan as an action file (one action "
                                                     "per line) for 'render --actions' / 'solve'."),
+         grasp_modes: str = typer.Option("top", "--grasp-modes", help="Comma-separated grasp modes each pick and "
+                                         "handover is tried with, in order (top, flip, side, side-flip)."),
          progress: bool = typer.Option(True, help="A live progress line on stderr.")) -> None:
     """Plan for a goal: candidates shortest first, conflicts learned with METHOD prune the rest."""
     from fnlp_bench.core.goals import parse_goal
@@ -48,7 +50,7 @@ def plan(scene: Path = typer.Option(..., "--scene", help="Scene JSON (fnlp-bench
                                     f"{r.extraction_nlps} extraction NLPs, {r.total_time_s:.1f} s")
 
     res = run_plan(sc, g, method, run, max_length=max_length, time_budget_s=time_budget, seed=seed,
-                   restarts=restarts, progress=show)
+                   restarts=restarts, progress=show, grasp_modes=grasp_modes.split(","))
     if bar is not None:
         bar.close()
     if witness_out is not None and res.witness is not None:
@@ -70,13 +72,15 @@ def tamp(run: Optional[Path] = RUN_OPT,
          limit: Optional[int] = typer.Option(None, help="Only the first N goals per setting."),
          time_budget: float = typer.Option(300.0, "--time-budget", help="Seconds per goal and method."),
          verify: int = typer.Option(50, help="Pruned candidates solved for the soundness count."),
-         workers: int = typer.Option(1, help="Processes planning (goal, method) pairs, one core each.")) -> None:
+         workers: int = typer.Option(1, help="Processes planning (goal, method) pairs, one core each."),
+         grasp_modes: str = typer.Option("top", "--grasp-modes", help="Comma-separated grasp modes each pick and "
+                                         "handover is tried with, in order.")) -> None:
     """The planner table (paper §V-E): leaderboard/VERSION/tamp.{md,csv,json}."""
     from fnlp_bench.bench.tamp import run_tamp, write_tamp  # lazy: scipy, torch
 
     ms = [m.strip() for m in methods.split(",") if m.strip()]
     result = run_tamp(run, problems, ms, limit=limit, time_budget_s=time_budget, verify=verify, workers=workers,
-                      progress=lambda s: typer.echo(s, err=True))
+                      grasp_modes=grasp_modes.split(","), progress=lambda s: typer.echo(s, err=True))
     paths = write_tamp(result, out_root, version)
     emit({"written": [str(p) for p in paths], "rows": result["rows"]})
 

@@ -6,7 +6,7 @@
   table or pad exists and ``on b0 pad1`` needs the handover in the air: ``pick r0 b0, handover r0
   r1 b0, place r1 b0 pad1`` (3 actions; both 2-action plans are out of reach).  The block is
   0.20 m long because a top/top handover of the 0.15 m block is infeasible (two hands above it;
-  tests/solve/test_solve.py) and the planner's actions use top grasps only.
+  tests/solve/test_solve.py) and the planner's actions use top grasps by default.
 * ``obstacle``: two obstacles fill pad0, where b0 must go: one must be moved first (4 actions;
   b0 fits nowhere between them, beside one of them once the other is gone).  Moving o0 to the
   table comes first in search order and is feasible, but the solver misses it from the nominal

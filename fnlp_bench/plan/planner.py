@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -27,7 +27,7 @@ from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError, suggest
 from fnlp_bench.nlp import build_nlp
 from fnlp_bench.plan.conflictdb import ConflictDB, PrefixIndex, pattern_of
-from fnlp_bench.plan.search import CandidateSearch
+from fnlp_bench.plan.search import TOP_ONLY, CandidateSearch, check_grasp_modes
 from fnlp_bench.solve import DEFAULT_RESTARTS, check_witness, limit_blas_threads, solve
 
 __all__ = ["PLANNER_METHODS", "GNN_METHODS", "PlanResult", "plan", "planner_method", "verify_pruned"]
@@ -64,6 +64,7 @@ class PlanResult:
     method: str
     goal: str
     max_length: int
+    grasp_modes: tuple[str, ...] = TOP_ONLY
     plan: tuple[Action, ...] | None = None
     witness: dict | None = None
     check: dict | None = None
@@ -91,6 +92,7 @@ class PlanResult:
     def summary(self) -> dict:
         return {
             "status": self.status, "method": self.method, "goal": self.goal, "max_length": self.max_length,
+            "grasp_modes": list(self.grasp_modes),
             "plan": None if self.plan is None else [str(a) for a in self.plan], "length": self.length,
             "check": self.check,
             "candidates_generated": self.candidates_generated, "candidates_pruned": self.candidates_pruned,
@@ -201,7 +203,8 @@ def _extract(nlp, method: str, scorer, seed: int, restarts: int):
 def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None = None, *,
          max_length: int = DEFAULT_MAX_LENGTH, time_budget_s: float | None = None, seed: int = 0,
          restarts: int = DEFAULT_RESTARTS, scorer: Callable | None = None,
-         progress: Callable[[PlanResult], None] | None = None, pybullet: bool = True) -> PlanResult:
+         progress: Callable[[PlanResult], None] | None = None, pybullet: bool = True,
+         grasp_modes: Sequence[str] = TOP_ONLY) -> PlanResult:
     """Plan for ``goal`` in ``scene`` (module docstring).
 
     ``method``: a key of :data:`PLANNER_METHODS`; the GNN methods need ``run`` (a training run
@@ -209,7 +212,8 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
     feasible candidate (``status="plan"``), when every candidate up to ``max_length`` is refuted
     (``"no-plan"``) or after ``time_budget_s`` (``"budget"``, checked before every expansion of
     the search and every candidate; a running extraction is not interrupted).
-    ``progress(result)`` is called after each candidate.
+    ``progress(result)`` is called after each candidate.  ``grasp_modes``: the modes each pick and
+    handover is tried with, in order (:mod:`fnlp_bench.plan.search`; default ``top`` only).
     """
     limit_blas_threads()
     method = planner_method(method)
@@ -222,11 +226,12 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
     if int(max_length) < 0:
         raise UserError(f"max_length must be >= 0, got {max_length}")
     t_start = time.perf_counter()
-    res = PlanResult("no-plan", method, str(goal), int(max_length))
+    grasp_modes = check_grasp_modes(grasp_modes)
+    res = PlanResult("no-plan", method, str(goal), int(max_length), grasp_modes=grasp_modes)
     db = ConflictDB()
     pruner = _Pruner(scene, db, res)
     over = None if time_budget_s is None else (lambda: time.perf_counter() - t_start > time_budget_s)
-    search = CandidateSearch(scene, goal, max_length, prune=pruner, stop=over)
+    search = CandidateSearch(scene, goal, max_length, prune=pruner, stop=over, grasp_modes=grasp_modes)
 
     def sync() -> None:
         st = search.stats

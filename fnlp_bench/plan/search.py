@@ -4,8 +4,9 @@ hook that kills a prefix (and with it every extension) when the conflict databas
 
 Action space (documented in docs/planning.md): :func:`~fnlp_bench.core.valid_actions` (every robot
 in scene order: picks of clear objects, places, handovers), with places on an OBJECT restricted to
-the goal's object supports (stacking on another object is never needed for an ``on`` goal).  Order:
-by length, then depth-first in that action order (a fixed tie-break).  A sequence of length ``L`` is
+the goal's object supports (stacking on another object is never needed for an ``on`` goal); each
+pick and handover once per grasp mode of ``grasp_modes`` (default ``top`` only), in that order.
+Order: by length, then depth-first in that action order (a fixed tie-break).  A sequence of length ``L`` is
 a candidate when its last state satisfies the goal; an iteration with bound ``L`` yields exactly the
 candidates of length ``L``.  Bound: ``depth + h(state) <= L`` with ``h`` (:func:`lower_bound`) a
 lower bound on the actions still needed, so no candidate is lost.
@@ -13,14 +14,18 @@ lower bound on the actions still needed, so no candidate is lost.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable, Iterator
+from dataclasses import dataclass, field, replace
+from typing import Callable, Iterator, Sequence
 
-from fnlp_bench.core.actions import Action, SymbolicState, apply, initial_state, valid_actions
+from fnlp_bench.core.actions import GRASP_MODES, Action, SymbolicState, apply, initial_state, valid_actions
+from fnlp_bench.core.geometry import DEFAULT_GRASP
 from fnlp_bench.core.goals import Goal
 from fnlp_bench.core.scene import Scene
+from fnlp_bench.errors import UserError
 
-__all__ = ["lower_bound", "actions_from", "CandidateSearch", "SearchStats"]
+__all__ = ["lower_bound", "actions_from", "CandidateSearch", "SearchStats", "check_grasp_modes"]
+
+TOP_ONLY: tuple[str, ...] = (DEFAULT_GRASP,)
 
 
 def lower_bound(goal: Goal, state: SymbolicState) -> int:
@@ -43,11 +48,28 @@ def lower_bound(goal: Goal, state: SymbolicState) -> int:
     return h + 2 * len(blockers)
 
 
-def actions_from(state: SymbolicState, scene: Scene, goal: Goal) -> list[Action]:
+def check_grasp_modes(modes: Sequence[str]) -> tuple[str, ...]:
+    """``modes`` as a tuple of distinct known grasp modes (one-line :class:`UserError` otherwise)."""
+    out = tuple(dict.fromkeys(str(m).strip() for m in modes))
+    bad = [m for m in out if m not in GRASP_MODES]
+    if bad or not out:
+        raise UserError(f"unknown grasp mode(s) {', '.join(map(repr, bad)) or '(none given)'}; use some of "
+                        f"{', '.join(GRASP_MODES)}")
+    return out
+
+
+def actions_from(state: SymbolicState, scene: Scene, goal: Goal,
+                 grasp_modes: Sequence[str] = TOP_ONLY) -> list[Action]:
     """The planner's applicable actions in ``state`` (module docstring), in a fixed order."""
     supports = set(goal.supports)
-    return [a for a in valid_actions(state, scene)
-            if not (a.kind == "place" and a.target in scene.object_names and a.target not in supports)]
+    out = []
+    for a in valid_actions(state, scene):
+        if a.kind == "place":
+            if not (a.target in scene.object_names and a.target not in supports):
+                out.append(a)
+        else:
+            out.extend(a if m == a.grasp else replace(a, grasp=m) for m in grasp_modes)
+    return out
 
 
 @dataclass
@@ -71,8 +93,9 @@ class CandidateSearch:
 
     def __init__(self, scene: Scene, goal: Goal, max_length: int,
                  prune: Callable[[tuple[Action, ...]], bool] | None = None,
-                 stop: Callable[[], bool] | None = None) -> None:
+                 stop: Callable[[], bool] | None = None, grasp_modes: Sequence[str] = TOP_ONLY) -> None:
         self.scene, self.goal, self.max_length = scene, goal, int(max_length)
+        self.grasp_modes = check_grasp_modes(grasp_modes)
         self.prune, self.stop = prune, stop
         self.stats = SearchStats()
         self._cut_to: int | None = None
@@ -99,7 +122,7 @@ class CandidateSearch:
                 self.stats.candidates += 1
                 yield ()
             return
-        first = actions_from(self.start, self.scene, self.goal)
+        first = actions_from(self.start, self.scene, self.goal, self.grasp_modes)
         stack: list[tuple[SymbolicState, list[Action]]] = [(self.start, first)]
         while stack:
             if self._cut_to is not None:  # the prefix of _cut_to actions is dead
@@ -144,7 +167,7 @@ class CandidateSearch:
                 else:  # the candidate itself is at the cut depth or deeper: undo it there
                     stack.append((nxt, []))
                 continue
-            stack.append((nxt, actions_from(nxt, self.scene, self.goal)))
+            stack.append((nxt, actions_from(nxt, self.scene, self.goal, self.grasp_modes)))
 
     def _pop_path(self, path: list[Action]) -> None:
         path.pop()

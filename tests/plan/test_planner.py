@@ -151,3 +151,23 @@ def test_pruner_entries_per_transition_are_those_of_the_full_nlp():
             assert pruner.entries(pre, t) == full[t], (pre, t)
             pairs += 1
     assert pairs > 1000 and pruner.builds < pairs / 3
+
+
+def test_grasp_modes_let_the_planner_hand_the_short_block_over_from_the_side():
+    """With the 0.15 m block a top/top handover is infeasible, so top grasps alone give no plan up to
+    3 actions (proved); with side grasps the receiver takes it from the side."""
+    import dataclasses
+
+    from fnlp_bench.core.scene import Object
+    from fnlp_bench.errors import UserError
+
+    scene, goal, _ = crafted_problem("handover")
+    short = dataclasses.replace(scene, objects=(Object("b0", "block", (0.06, 0.15, 0.09), "table", (-0.15, 0.0, 0.0)),))
+    g = parse_goal(goal, short)
+    top = plan(short, g, "expert", max_length=3)
+    assert top.status == "no-plan" and top.summary()["grasp_modes"] == ["top"]
+    side = plan(short, g, "expert", max_length=3, grasp_modes=("top", "side"))
+    assert side.status == "plan" and [str(a) for a in side.plan] == \
+        ["pick r0 b0", "handover r0 r1 b0 side", "place r1 b0 pad1"] and side.check["ok"]
+    with pytest.raises(UserError, match="unknown grasp mode"):
+        plan(short, g, "expert", grasp_modes=("sideways",))
