@@ -42,6 +42,7 @@ __all__ = [
     "initial_state",
     "apply",
     "simulate",
+    "next_grasp_modes",
     "valid_actions",
     "is_applicable",
     "check_action_names",
@@ -348,6 +349,17 @@ def apply(state: SymbolicState, action: Action, scene: Scene) -> SymbolicState:
 def is_applicable(state: SymbolicState, action: Action, scene: Scene) -> bool:
     """True when :func:`apply` would accept ``action``."""
     return _why_not(state, action, scene) is None
+
+
+def next_grasp_modes(modes: dict[str, str], action: Action) -> dict[str, str]:
+    """The grasp mode of every held object after ``action``, from ``modes`` before it (object ->
+    mode; a pick and the receiver of a handover set the object's mode, a place drops it)."""
+    m = dict(modes)
+    if action.kind == "place":
+        m.pop(action.obj, None)
+    else:
+        m[action.obj] = action.grasp
+    return m
 
 
 def simulate(

@@ -15,7 +15,7 @@ from typing import Sequence
 import numpy as np
 
 from fnlp_bench.core import robot as rb
-from fnlp_bench.core.actions import Action, simulate
+from fnlp_bench.core.actions import Action, next_grasp_modes, simulate
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.nlp.constraints import grasp, pos, ref
 from fnlp_bench.nlp.constraints.base import Constraint, Frame
@@ -54,12 +54,7 @@ def build_nlp(scene: Scene, actions: Sequence[Action], x0: bool = True, *, from_
     # the grasp mode of every held object at every keyframe (set by a pick / the handover's receiver)
     modes: list[dict[str, str]] = [{}]
     for act in actions:
-        m = dict(modes[-1])
-        if act.kind == "place":
-            m.pop(act.obj, None)
-        else:
-            m[act.obj] = act.grasp
-        modes.append(m)
+        modes.append(next_grasp_modes(modes[-1], act))
 
     # when does each object leave its start mode?
     first_move = {o: T + 1 for o in objects}

@@ -21,7 +21,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from fnlp_bench.conflicts import CachedOracle, Expert, NeighbourGuard, SolverOracle, Stats, make_algorithm
-from fnlp_bench.core.actions import Action, apply, initial_state, parse_actions
+from fnlp_bench.core.actions import Action, apply, initial_state, next_grasp_modes, parse_actions
 from fnlp_bench.core.goals import Goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError, suggest
@@ -139,11 +139,7 @@ class _Pruner:
             else:
                 st, modes, moved = self._state(prefix[:-1])
                 a = prefix[-1]
-                m = dict(modes)
-                if a.kind == "place":
-                    m.pop(a.obj, None)
-                else:
-                    m[a.obj] = a.grasp
+                m = next_grasp_modes(dict(modes), a)
                 hit = (apply(st, a, self.scene), frozenset(m.items()), moved | {a.obj})
             self.states[prefix] = hit
         return hit

@@ -22,24 +22,10 @@ def _random_q(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def sim():
+def sim(panda_at_random_base):
     """DIRECT client with the Panda at a random base pose; yields (client, robot, base 4x4)."""
-    rng = np.random.default_rng(1234)
-    x, y, z = rng.uniform(-1.0, 1.0, 3)
-    yaw = float(rng.uniform(-np.pi, np.pi))
-    base = R.base_transform(float(x), float(y), float(z), yaw)
-    cid = pb.connect(pb.DIRECT)
-    try:
-        rid = pb.loadURDF(
-            R.PANDA_URDF,
-            [float(x), float(y), float(z)],
-            pb.getQuaternionFromEuler([0.0, 0.0, yaw]),
-            useFixedBase=True,
-            physicsClientId=cid,
-        )
-        yield cid, rid, base
-    finally:
-        pb.disconnect(cid)
+    with panda_at_random_base(np.random.default_rng(1234)) as s:
+        yield s
 
 
 def _set_q(cid: int, rid: int, q: np.ndarray) -> None:

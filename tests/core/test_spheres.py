@@ -86,17 +86,11 @@ def _box_signed_distance(points: np.ndarray, rot: np.ndarray, pos: np.ndarray, h
     return np.linalg.norm(np.maximum(d, 0.0), axis=-1) + np.minimum(d.max(axis=-1), 0.0)
 
 
-def test_pybullet_hand_box_contact_implies_sphere_contact() -> None:
+def test_pybullet_hand_box_contact_implies_sphere_contact(panda_at_random_base) -> None:
     """200 boxes near the hand/fingers: a PyBullet contact with the link is a contact with its spheres,
     and when separated the sphere distance is <= PyBullet's; enough contacts and near misses occur."""
     rng = np.random.default_rng(7)
-    x, y, z = rng.uniform(-1.0, 1.0, 3)
-    yaw = float(rng.uniform(-np.pi, np.pi))
-    base = R.base_transform(float(x), float(y), float(z), yaw)
-    cid = pb.connect(pb.DIRECT)
-    try:
-        rid = pb.loadURDF(R.PANDA_URDF, [float(x), float(y), float(z)], pb.getQuaternionFromEuler([0.0, 0.0, yaw]),
-                          useFixedBase=True, physicsClientId=cid)
+    with panda_at_random_base(rng) as (cid, rid, base):
         n, n_contact, n_close = 200, 0, 0
         qs = rng.uniform(R.JOINT_LOWER, R.JOINT_UPPER, size=(n, 7))
         centers, _ = R.sphere_centers(qs, base, with_jacobian=False)
@@ -128,7 +122,5 @@ def test_pybullet_hand_box_contact_implies_sphere_contact() -> None:
                 assert d_sph <= 0.0, (b, link, d_pb, d_sph)
             else:
                 assert d_sph <= d_pb + 1e-4, (b, link, d_pb, d_sph)
-    finally:
-        pb.disconnect(cid)
     print(f"hand/finger boxes: {n_contact} PyBullet contacts, {n_close} separated by < 1 cm, of {n}")
     assert n_contact >= 30 and n_close >= 10, (n_contact, n_close)
