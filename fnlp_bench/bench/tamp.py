@@ -133,6 +133,10 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
                 "plan_lengths": [g["length"] for g in its],
                 "extraction_nlps": int(sum(g["extraction_nlps"] for g in its)),
                 "extraction_time_s": float(sum(g["extraction_time_s"] for g in its)),
+                # the planner's restart check of each conflict, inside extraction (0 in older records)
+                "verification_nlps": int(sum(g.get("verification_nlps", 0) for g in its)),
+                "verification_time_s": float(sum(g.get("verification_time_s", 0.0) for g in its)),
+                "conflicts_refuted": int(sum(g.get("conflicts_refuted", 0) for g in its)),
                 "total_time_s": float(sum(g["total_time_s"] for g in its)),
                 "median_total_time_s": float(statistics.median(g["total_time_s"] for g in its)),
                 "candidates_solved": int(sum(g["candidates_solved"] for g in its)),
@@ -238,14 +242,15 @@ def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str 
     d.mkdir(parents=True, exist_ok=True)
     pj, pc, pm = d / "tamp.json", d / "tamp.csv", d / "tamp.md"
     pj.write_text(json.dumps(result, indent=1, sort_keys=True) + "\n")
-    cols = ["setting", "method", "goals", "solved", "extraction_nlps", "extraction_time_s", "total_time_s",
+    cols = ["setting", "method", "goals", "solved", "extraction_nlps", "extraction_time_s", "verification_nlps",
+            "verification_time_s", "conflicts_refuted", "total_time_s",
             "median_total_time_s", "candidates_solved", "candidates_pruned", "paper_extraction_nlps",
             "paper_extraction_time_s"]
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(cols)
     for r in result["rows"]:
-        w.writerow([r[c] for c in cols])
+        w.writerow([r.get(c, 0) for c in cols])
     pc.write_text(buf.getvalue())
 
     def f(x, nd=1):
@@ -253,18 +258,21 @@ def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str 
 
     lines = [f"# Planner table (paper §V-E): problems `{result['problems']}`, GNN run `{result['run']}`", "",
              "| setting | method | goals | solved | plan lengths | extraction NLPs (paper) | extraction time s (paper) "
-             "| total time s | median s/goal |", "|---|---|---|---|---|---|---|---|---|"]
+             "| of which verification s | total time s | median s/goal |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         lines.append(f"| {r['setting']} | {r['method']} | {r['goals']} | {r['solved']} | "
                      f"{' '.join('–' if x is None else str(x) for x in r['plan_lengths'])} | "
                      f"{r['extraction_nlps']} ({f(r['paper_extraction_nlps'], 0)}) | "
-                     f"{f(r['extraction_time_s'])} ({f(r['paper_extraction_time_s'], 2)}) | {f(r['total_time_s'])} | "
+                     f"{f(r['extraction_time_s'])} ({f(r['paper_extraction_time_s'], 2)}) | "
+                     f"{f(r.get('verification_time_s', 0.0))} | {f(r['total_time_s'])} | "
                      f"{f(r['median_total_time_s'])} |")
     snd = result["soundness"]
     chk = sum(v["checked"] for v in snd.values())
     inf = sum(v["infeasible"] for v in snd.values())
     per_setting = ", ".join(f"{k}: {v['infeasible']}/{v['checked']}" for k, v in snd.items())
-    lines += ["", f"Soundness of pruning: {inf} of {chk} pruned prefixes solved are infeasible ({per_setting}).",
+    lines += ["", "Extraction time includes the planner's check of every conflict before it is stored "
+              "(\"of which verification\": fresh starts, the same rule for every method; docs/planning.md).",
+              f"Soundness of pruning: {inf} of {chk} pruned prefixes solved are infeasible ({per_setting}).",
               f"Goals where the methods' plans differ: {len(result['disagreements'])}"
               + ("" if not result["disagreements"] else
                  " (" + "; ".join(f"{x['id']}: " + ", ".join(f"{m} {w}" for m, w in x.get("why", {}).items())

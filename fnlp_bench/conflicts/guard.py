@@ -10,6 +10,7 @@ from the witness of a one-smaller subgraph is cheap and usually decisive; labell
 
 from __future__ import annotations
 
+import time
 from typing import Any, Iterable
 
 from fnlp_bench.conflicts.base import MISAlgorithm
@@ -17,7 +18,8 @@ from fnlp_bench.conflicts.cache import CachedOracle
 from fnlp_bench.nlp import FactoredNLP
 from fnlp_bench.solve import solve
 
-__all__ = ["refuted_by_neighbour_witness", "GUARD_CHECKS", "NeighbourGuard"]
+__all__ = ["refuted_by_neighbour_witness", "refuted_by_restarts", "GUARD_CHECKS", "VERIFY_SEED_OFFSET",
+           "NeighbourGuard"]
 
 
 def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int,
@@ -47,6 +49,26 @@ def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: froz
     return None
 
 
+#: seed offset of :func:`refuted_by_restarts` (its starts differ from the extraction's own)
+VERIFY_SEED_OFFSET = 7
+
+
+def refuted_by_restarts(nlp: FactoredNLP, cached: CachedOracle, m: frozenset[str], seed: int,
+                        restarts: int) -> dict | None:
+    """A witness of ``G[m]`` from ``restarts`` fresh random starts (seeds other than the
+    extraction's, no staged start), else None.  The solve bypasses the cache and is counted as its
+    call.
+
+    The neighbour check misses a conflict whose one-smaller witnesses are far from every solution
+    of ``G[m]``; random starts find those.  No staged start: a staged solve gives up on the first
+    time prefix it misses, and on the planner's false conflicts plain restarts found witnesses
+    more often, and faster (leaderboard/quick-v6/NOTES.md)."""
+    order = sorted(m, key=nlp._index.__getitem__)
+    r = solve(nlp, order, restarts=int(restarts), seed=seed + VERIFY_SEED_OFFSET, staged=False)
+    cached.count_external_call(r.feasible, r.solve_time_s)
+    return r.witness if r.feasible else None
+
+
 #: one-smaller subgraphs whose witnesses :class:`NeighbourGuard` tries (None = all): a refuted
 #: conflict usually solves from the first; the full check stays in the post-hoc certification
 GUARD_CHECKS = 2
@@ -60,19 +82,28 @@ class NeighbourGuard(MISAlgorithm):
     them).  If one succeeds, ``M`` was a false infeasible verdict: it is recorded feasible in the
     cache (dropping the contradicted infeasible entries) and ``inner`` runs again on the same
     cache, at most ``max_repairs`` times.
+    ``verify_restarts``: when the neighbour check does not refute ``M``, also solve ``G[M]`` from
+    that many fresh starts (:func:`refuted_by_restarts`; 0 = no such check).  The planner uses it:
+    a false conflict there prunes every candidate that contains it.
     The guard's solves are counted as solver calls of the cache and its time is in ``stats``.
-    ``repairs`` tells how many conflicts were refuted during the last ``compute``.
+    ``repairs`` tells how many conflicts were refuted during the last ``compute``.  With
+    ``verify_restarts``, ``refuted`` tells whether the conflict it returned was refuted too (after
+    ``max_repairs`` repairs; ``refuted_witness`` is that witness, also recorded in the cache), and
+    ``verify_calls`` / ``verify_time_s`` what its restart checks cost (part of ``stats``).
+    Without it, behaviour is that of labelling and Table III, unchanged.
     """
 
     def __init__(self, inner: MISAlgorithm, nlp: FactoredNLP, seed: int = 0, max_repairs: int = 3,
-                 max_checks: int | None = GUARD_CHECKS) -> None:
+                 max_checks: int | None = GUARD_CHECKS, verify_restarts: int = 0) -> None:
         super().__init__(inner.oracle, key=inner.key)
         self.inner = inner
         self.nlp = nlp
         self.seed = int(seed)
         self.max_repairs = int(max_repairs)
         self.max_checks = max_checks
-        self.repairs = 0
+        self.verify_restarts = int(verify_restarts)
+        self.repairs, self.verify_calls, self.verify_time_s = 0, 0, 0.0
+        self.refuted, self.refuted_witness = False, None
 
     def __getattr__(self, name: str) -> Any:  # reducer, relaxed_stats, used_start, ... of inner
         if name == "inner":
@@ -81,12 +112,24 @@ class NeighbourGuard(MISAlgorithm):
 
     def compute(self, elements: Iterable, **kw: Any) -> frozenset | None:  # type: ignore[override]
         with self._measure():
-            self.repairs = 0
+            self.repairs, self.verify_calls, self.verify_time_s = 0, 0, 0.0
+            self.refuted, self.refuted_witness = False, None
             m = self.inner.compute(elements, **kw)
             while m is not None:
                 w = refuted_by_neighbour_witness(self.nlp, self.oracle, frozenset(m), self.seed, count=True,
                                                  max_checks=self.max_checks)
-                if w is None or self.repairs >= self.max_repairs:
+                if w is None and self.verify_restarts > 0:
+                    t0 = time.perf_counter()
+                    w = refuted_by_restarts(self.nlp, self.oracle, frozenset(m), self.seed, self.verify_restarts)
+                    self.verify_calls += 1
+                    self.verify_time_s += time.perf_counter() - t0
+                if w is None:
+                    break
+                if self.repairs >= self.max_repairs:
+                    if self.verify_restarts > 0:  # the planner's guard: never hand on a known false conflict
+                        self.refuted = True
+                        self.oracle.record_feasible(m, w)
+                        self.refuted_witness = w
                     break
                 self.repairs += 1
                 self.oracle.record_feasible(m, w)

@@ -24,6 +24,12 @@ actions (:func:`fnlp_bench.nlp.build_nlp` reads only the states up to ``t`` and 
 so a prefix that contains a conflict kills all its extensions; :class:`PrefixIndex` is filled one
 keyframe at a time and :meth:`ConflictDB.first_match` asks only for matches that END at the newest
 keyframe.
+
+Speed: the database interns every key (signature + entities) to a small int once (its ``keys``;
+a :meth:`ConflictDB.new_index` index stores ids), so a match hashes ints, not nested parameter
+tuples; and each pattern is filed under one *anchor* key, that of a constraint on its last label.
+A match ending at the newest keyframe sends that constraint to one whose newest keyframe is the
+newest keyframe, so only patterns whose anchor is among the newest keyframe's keys are tried.
 """
 
 from __future__ import annotations
@@ -109,12 +115,16 @@ def pattern_of(nlp: FactoredNLP, conflict: Iterable[str], source: str = "") -> P
 
 class PrefixIndex:
     """The constraints of a growing prefix, keyed for matching: ``(sig, ((kind, entity), ...))`` ->
-    list of keyframe tuples; :meth:`add_keyframe` adds the constraints whose newest keyframe is ``t``."""
+    list of keyframe tuples; :meth:`add_entries` adds the constraints whose newest keyframe is ``t``.
 
-    def __init__(self) -> None:
-        self.index: dict[tuple, list[tuple[int, ...]]] = {}
+    ``keys``: a key table (a :class:`ConflictDB`'s ``keys``): keys are stored as their ids there,
+    and entries given as ids already are kept as they are (:meth:`ConflictDB.new_index`)."""
+
+    def __init__(self, keys: dict[tuple, int] | None = None) -> None:
+        self.keys = keys
+        self.index: dict[Any, list[tuple[int, ...]]] = {}
         self.n_keyframes = 0
-        self._added: list[list[tuple]] = []  # per keyframe, the keys added (to pop it again)
+        self._added: list[list[Any]] = []  # per keyframe, the keys added (to pop it again)
 
     @staticmethod
     def keyframe_entries(nlp: FactoredNLP, keyframes: Iterable[int] | None = None,
@@ -140,7 +150,10 @@ class PrefixIndex:
         if t != self.n_keyframes:
             raise ValueError(f"keyframe {t} added out of order (have {self.n_keyframes})")
         added = []
+        keys = self.keys
         for key, times in entries:
+            if keys is not None and not isinstance(key, int):
+                key = keys.setdefault(key, len(keys))
             self.index.setdefault(key, []).append(times)
             added.append(key)
         self._added.append(added)
@@ -151,6 +164,10 @@ class PrefixIndex:
         if t != self.n_keyframes:
             raise ValueError(f"keyframe {t} added out of order (have {self.n_keyframes})")
         self.add_entries(t, self.keyframe_entries(nlp, [t])[t])
+
+    def newest_keys(self) -> list:
+        """The keys of the constraints whose newest keyframe is the newest keyframe."""
+        return self._added[-1] if self._added else []
 
     def pop_keyframe(self) -> None:
         for key in self._added.pop():
@@ -172,20 +189,42 @@ class PrefixIndex:
         return idx
 
 
-def _match(pattern: Pattern, index: PrefixIndex, last: int) -> dict[int, int] | None:
-    """An order-preserving label -> keyframe map sending the pattern into ``index`` with the last
-    label on keyframe ``last``, or None."""
-    L = pattern.n_labels
-    cons = [(sig, args) for sig, args in pattern.constraints]
-    # anchor constraints touching the last label first, then by scarcity of their key
-    def key_of(item):
-        sig, args = item
-        return (sig, tuple((k, e) for k, e, _ in args))
+@dataclass(frozen=True)
+class _Compiled:
+    """A stored pattern in matching form: ``cons`` = ``(key, labels)`` per constraint (keys as the
+    index stores them), ``on_last`` = whether each touches the last label, ``anchor`` = the key of
+    one constraint on the last label (None: no constraint touches it)."""
 
-    occ = [index.index.get(key_of(it), []) for it in cons]
-    if any(not o for o in occ):
-        return None
-    order = sorted(range(len(cons)), key=lambda i: (L - 1 not in [a[2] for a in cons[i][1]], len(occ[i])))
+    pattern: Pattern
+    cons: tuple[tuple[Any, tuple[int, ...]], ...]
+    on_last: tuple[bool, ...]
+    anchor: Any
+
+    @classmethod
+    def of(cls, pattern: Pattern, key=lambda k: k) -> "_Compiled":
+        last = pattern.n_labels - 1
+        cons = tuple((key((sig, tuple((k, e) for k, e, _ in args))), tuple(a[2] for a in args))
+                     for sig, args in pattern.constraints)
+        on_last = tuple(last in labels for _, labels in cons)
+        anchor = next((k for (k, _), o in zip(cons, on_last) if o), None)
+        return cls(pattern, cons, on_last, anchor)
+
+
+def _match(pattern: "Pattern | _Compiled", index: PrefixIndex, last: int) -> dict[int, int] | None:
+    """An order-preserving label -> keyframe map sending the pattern into ``index`` with the last
+    label on keyframe ``last``, or None (a :class:`Pattern` is matched against raw keys)."""
+    comp = pattern if isinstance(pattern, _Compiled) else _Compiled.of(pattern)
+    L = comp.pattern.n_labels
+    cons = comp.cons
+    occ = []
+    get = index.index.get
+    for k, _ in cons:
+        o = get(k)
+        if not o:
+            return None
+        occ.append(o)
+    # constraints touching the last label first, then by scarcity of their key
+    order = sorted(range(len(cons)), key=lambda i: (not comp.on_last[i], len(occ[i])))
     assign: dict[int, int] = {L - 1: last}
 
     def consistent(lab: int, t: int) -> bool:
@@ -198,7 +237,7 @@ def _match(pattern: Pattern, index: PrefixIndex, last: int) -> dict[int, int] | 
         if i == len(order):
             return True
         j = order[i]
-        labels = [a[2] for a in cons[j][1]]
+        labels = cons[j][1]
         for ts in occ[j]:
             new: list[int] = []
             ok = True
@@ -234,48 +273,83 @@ def _match(pattern: Pattern, index: PrefixIndex, last: int) -> dict[int, int] | 
 
 
 class ConflictDB:
-    """Stored conflict patterns (deduplicated), with matching against prefix indices."""
+    """Stored conflict patterns (deduplicated), with matching against prefix indices made by
+    :meth:`new_index` (module docstring: keys interned, patterns filed by anchor key)."""
 
     def __init__(self) -> None:
         self.patterns: list[Pattern] = []
-        self._keys: set[tuple] = set()
+        self.keys: dict[tuple, int] = {}
+        self._compiled: list[_Compiled] = []
+        self._by_anchor: dict[int, list[int]] = {}
+        self._unanchored: list[int] = []
+        self._seen: set[tuple] = set()
         self.match_calls = 0
 
     def __len__(self) -> int:
         return len(self.patterns)
 
+    def intern(self, key: tuple) -> int:
+        """The id of ``key`` in this database's key table (a new id for a new key)."""
+        return self.keys.setdefault(key, len(self.keys))
+
+    def new_index(self) -> PrefixIndex:
+        """An empty :class:`PrefixIndex` over this database's key table."""
+        return PrefixIndex(self.keys)
+
     def add(self, pattern: Pattern) -> bool:
         """Store ``pattern``; False if an equal one is stored already."""
         key = (pattern.constraints, pattern.variables, pattern.n_labels)
-        if key in self._keys:
+        if key in self._seen:
             return False
-        self._keys.add(key)
+        self._seen.add(key)
+        i = len(self.patterns)
         self.patterns.append(pattern)
+        comp = _Compiled.of(pattern, self.intern)
+        self._compiled.append(comp)
+        if comp.anchor is None:
+            self._unanchored.append(i)
+        else:
+            self._by_anchor.setdefault(comp.anchor, []).append(i)
         return True
 
-    def first_match(self, index: PrefixIndex, patterns: Iterable[Pattern] | None = None) -> Pattern | None:
-        """A stored pattern contained in ``index`` by a map whose last label is the newest keyframe."""
+    def first_match(self, index: PrefixIndex, since: int = 0) -> Pattern | None:
+        """A stored pattern (the first stored, of those stored at position ``since`` or later)
+        contained in ``index`` by a map whose last label is the newest keyframe."""
+        if index.keys is not self.keys:
+            raise ValueError("first_match needs an index made by this database's new_index()")
         last = index.n_keyframes - 1
-        for p in self.patterns if patterns is None else patterns:
-            if p.n_labels > index.n_keyframes:
+        if last < 0:
+            return None
+        cand = set(self._unanchored)
+        by = self._by_anchor
+        for k in set(index.newest_keys()):
+            hit = by.get(k)
+            if hit:
+                cand.update(hit)
+        for i in sorted(cand):
+            if i < since:
+                continue
+            comp = self._compiled[i]
+            if comp.pattern.n_labels > index.n_keyframes:
                 continue
             self.match_calls += 1
-            if _match(p, index, last) is not None:
-                return p
+            if _match(comp, index, last) is not None:
+                return comp.pattern
         return None
 
     def shortest_prefix(self, nlp: FactoredNLP, pattern: Pattern) -> int | None:
         """The fewest actions ``k`` whose prefix of ``nlp`` contains ``pattern`` (None: nowhere)."""
         idx = PrefixIndex()
+        comp = _Compiled.of(pattern)
         for t, entries in PrefixIndex.keyframe_entries(nlp).items():
             idx.add_entries(t, entries)
-            if pattern.n_labels <= idx.n_keyframes and _match(pattern, idx, t) is not None:
+            if pattern.n_labels <= idx.n_keyframes and _match(comp, idx, t) is not None:
                 return t
         return None
 
     def contains(self, nlp: FactoredNLP) -> Pattern | None:
         """A stored pattern contained anywhere in ``nlp``."""
-        idx = PrefixIndex()
+        idx = self.new_index()
         for t, entries in PrefixIndex.keyframe_entries(nlp).items():
             idx.add_entries(t, entries)
             hit = self.first_match(idx)

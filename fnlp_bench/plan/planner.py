@@ -46,6 +46,11 @@ DEFAULT_MAX_LENGTH = 10
 MAX_PRUNED_SAMPLES = 400
 #: prefix states and transitions whose index entries the pruner keeps (each cleared when exceeded)
 MAX_CACHED_PREFIXES = 200_000
+#: fresh starts a conflict must resist before it enters the database (the guard's
+#: ``verify_restarts``): a false conflict prunes every candidate that contains it, so one more,
+#: stronger solve of the (small) conflict is worth its cost.  10 refutes the false conflicts the
+#: 3-restart extraction stored on tamp-v2 (leaderboard/quick-v6/NOTES.md).
+VERIFY_RESTARTS = 10
 
 
 def planner_method(name: str) -> str:
@@ -75,12 +80,15 @@ class PlanResult:
     nodes: int = 0
     extraction_nlps: int = 0
     extraction_time_s: float = 0.0
+    verification_nlps: int = 0
+    verification_time_s: float = 0.0
     inference_time_s: float = 0.0
     candidate_solve_time_s: float = 0.0
     prune_time_s: float = 0.0
     total_time_s: float = 0.0
     extractions: int = 0
     extractions_without_conflict: int = 0
+    conflicts_refuted: int = 0
     conflicts: list[dict] = field(default_factory=list)
     exhausted_lengths: list[int] = field(default_factory=list)
     pruned_samples: list[tuple[str, ...]] = field(default_factory=list)
@@ -98,10 +106,12 @@ class PlanResult:
             "candidates_generated": self.candidates_generated, "candidates_pruned": self.candidates_pruned,
             "candidates_solved": self.candidates_solved, "prefixes_pruned": self.prefixes_pruned,
             "nodes": self.nodes, "extraction_nlps": self.extraction_nlps,
-            "extraction_time_s": self.extraction_time_s, "inference_time_s": self.inference_time_s,
+            "extraction_time_s": self.extraction_time_s, "verification_nlps": self.verification_nlps,
+            "verification_time_s": self.verification_time_s, "inference_time_s": self.inference_time_s,
             "candidate_solve_time_s": self.candidate_solve_time_s, "prune_time_s": self.prune_time_s,
             "total_time_s": self.total_time_s, "extractions": self.extractions,
             "extractions_without_conflict": self.extractions_without_conflict,
+            "conflicts_refuted": self.conflicts_refuted,
             "conflicts_learned": len(self.conflicts), "conflicts": self.conflicts,
             "exhausted_lengths": self.exhausted_lengths,
         }
@@ -117,11 +127,17 @@ class _Pruner:
     keyframe index enters only the entries' keyframe tuples, stored relative to ``t``).  So they are
     cached per transition, and an NLP (only its keyframe ``t``: ``build_nlp(..., from_keyframe=t)``)
     is built only for a transition not seen before, whatever the history that led to it (tested
-    against full builds in tests/plan/test_planner.py)."""
+    against full builds in tests/plan/test_planner.py), with their keys as ids of the database's
+    key table.
+
+    Iterative deepening visits a prefix again at every larger bound; the database only grows, so
+    a prefix is matched only against the patterns stored since its last check (``checked``: prefix
+    -> patterns it was checked against, -1 once pruned)."""
 
     def __init__(self, scene: Scene, db: ConflictDB, result: PlanResult) -> None:
         self.scene, self.db, self.result = scene, db, result
-        self.index = PrefixIndex()
+        self.index = db.new_index()
+        self.checked: dict[tuple[Action, ...], int] = {}
         self.prefix: tuple[Action, ...] = ()
         self.by_transition: dict[tuple, list[tuple]] = {}
         self.states: dict[tuple[Action, ...], tuple] = {}
@@ -145,7 +161,8 @@ class _Pruner:
         return hit
 
     def entries(self, prefix: tuple[Action, ...], t: int) -> list[tuple]:
-        """The :class:`PrefixIndex` entries of keyframe ``t`` of ``prefix`` (``t <= len(prefix)``)."""
+        """The :class:`PrefixIndex` entries of keyframe ``t`` of ``prefix`` (``t <= len(prefix)``),
+        keys as ids of the database's key table."""
         key = ("start",) if t == 0 else (prefix[t - 1], *self._state(prefix[:t - 1]))
         rel = self.by_transition.get(key)
         if rel is None:
@@ -156,12 +173,18 @@ class _Pruner:
             if len(self.memo) > MAX_CACHED_PREFIXES:
                 self.memo.clear()
             ent = PrefixIndex.keyframe_entries(tail, [t], memo=self.memo)[t]
-            rel = [(k, tuple(x - t for x in times)) for k, times in ent]
+            rel = [(self.db.intern(k), tuple(x - t for x in times)) for k, times in ent]
             self.by_transition[key] = rel
         return [(k, tuple(x + t for x in times)) for k, times in rel]
 
     def __call__(self, prefix: tuple[Action, ...]) -> bool:
-        if not len(self.db):
+        n_db = len(self.db)
+        if not n_db:
+            return False
+        seen = self.checked.get(prefix, 0)
+        if seen == -1:
+            return True
+        if seen == n_db:
             return False
         t0 = time.perf_counter()
         common = 0
@@ -172,33 +195,52 @@ class _Pruner:
         for t in range(self.index.n_keyframes, len(prefix) + 1):
             self.index.add_entries(t, self.entries(prefix, t))
         self.prefix = prefix
-        hit = self.db.first_match(self.index) is not None
+        hit = self.db.first_match(self.index, since=seen) is not None
+        if len(self.checked) > MAX_CACHED_PREFIXES:
+            self.checked.clear()
+        self.checked[prefix] = -1 if hit else n_db
         if hit and len(self.result.pruned_samples) < MAX_PRUNED_SAMPLES:
             self.result.pruned_samples.append(tuple(str(a) for a in prefix))
         self.result.prune_time_s += time.perf_counter() - t0
         return hit
 
 
-def _extract(nlp, method: str, scorer, seed: int, restarts: int):
+def _extract(nlp, method: str, scorer, seed: int, restarts: int, verify_restarts: int = VERIFY_RESTARTS):
     """One conflict of ``nlp`` with ``method``: (conflict, solver calls, wall time, inference time,
-    the cache; with no conflict its verdict on the whole NLP holds a witness)."""
+    the cache, refuted, the guard; with no conflict the cache's verdict on the whole NLP holds a
+    witness; the guard's ``verify_calls`` / ``verify_time_s`` are part of the calls and time).
+
+    ``refuted``: the guard refuted even the conflict of its last repair (the 3-restart oracle kept
+    calling feasible subgraphs infeasible, a sign that the candidate may be feasible after all).
+    The whole NLP is then solved once from that conflict's witness: a solution makes it feasible
+    (no conflict); otherwise the conflict is None and nothing may be stored -- the candidate is
+    dropped as its own solve said, its extensions stay."""
     t0 = time.perf_counter()
     scores = scorer(nlp) if method in GNN_METHODS else None
     t_inf = time.perf_counter() - t0
     cached = CachedOracle(SolverOracle(nlp, restarts=restarts, seed=seed))
     inner = make_algorithm(PLANNER_METHODS[method], nlp, cached, scores=scores)
-    alg = NeighbourGuard(inner, nlp, seed)
+    alg = NeighbourGuard(inner, nlp, seed, verify_restarts=verify_restarts)
     conflict = alg.compute(nlp.variable_names)
     relaxed = 0
     for e in (inner, getattr(inner, "reducer", None)):
         if isinstance(e, Expert):
             relaxed += sum((s for s in e.relaxed_stats.values()), Stats()).calls
-    return conflict, int(alg.stats.calls + relaxed), time.perf_counter() - t0, t_inf, cached
+    calls, refuted = int(alg.stats.calls + relaxed), bool(alg.refuted)
+    if conflict is not None and refuted:
+        conflict = None
+        r = solve(nlp, restarts=1, seed=seed + 1, warm_start=dict(alg.refuted_witness), staged=False)
+        calls += 1
+        cached.count_external_call(r.feasible, r.solve_time_s)
+        if r.feasible:
+            cached.record_feasible(nlp.variable_names, r.witness)
+            refuted = False
+    return conflict, calls, time.perf_counter() - t0, t_inf, cached, refuted, alg
 
 
 def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None = None, *,
          max_length: int = DEFAULT_MAX_LENGTH, time_budget_s: float | None = None, seed: int = 0,
-         restarts: int = DEFAULT_RESTARTS, scorer: Callable | None = None,
+         restarts: int = DEFAULT_RESTARTS, verify_restarts: int = VERIFY_RESTARTS, scorer: Callable | None = None,
          progress: Callable[[PlanResult], None] | None = None, pybullet: bool = True,
          grasp_modes: Sequence[str] = TOP_ONLY) -> PlanResult:
     """Plan for ``goal`` in ``scene`` (module docstring).
@@ -210,6 +252,8 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
     the search and every candidate; a running extraction is not interrupted).
     ``progress(result)`` is called after each candidate.  ``grasp_modes``: the modes each pick and
     handover is tried with, in order (:mod:`fnlp_bench.plan.search`; default ``top`` only).
+    ``verify_restarts``: fresh starts each conflict must resist before it is stored
+    (:data:`VERIFY_RESTARTS`; 0 = only the neighbour-witness guard).
     """
     limit_blas_threads()
     method = planner_method(method)
@@ -247,12 +291,17 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
         witness = r.witness if r.feasible else None
         conflict = None
         if witness is None:
-            conflict, calls, wall, t_inf, cached = _extract(nlp, method, scorer, seed, restarts)
+            conflict, calls, wall, t_inf, cached, refuted, guard = _extract(nlp, method, scorer, seed, restarts,
+                                                                            verify_restarts)
+            res.verification_nlps += guard.verify_calls
+            res.verification_time_s += guard.verify_time_s
             res.extractions += 1
             res.extraction_nlps += calls
             res.extraction_time_s += wall
             res.inference_time_s += t_inf
-            if conflict is None:  # extraction solved the whole NLP after all (a first-solve miss)
+            if refuted:  # no conflict survived the guard: the candidate is dropped, nothing learned
+                res.conflicts_refuted += 1
+            elif conflict is None:  # extraction solved the whole NLP after all (a first-solve miss)
                 res.extractions_without_conflict += 1
                 witness = cached.verdict(nlp.variable_names).witness
         if witness is not None:
@@ -290,8 +339,9 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
     return res
 
 
-def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = DEFAULT_RESTARTS) -> dict:
-    """Solve ``n`` pruned prefixes (evenly spread over ``samples``): each must be infeasible.
+def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = VERIFY_RESTARTS) -> dict:
+    """Solve ``n`` pruned prefixes (evenly spread over ``samples``) from ``restarts`` starts each
+    (as many as a conflict must resist): each must be infeasible.
 
     A pruned prefix's NLP is a subgraph of every extension's NLP, so its infeasibility is the
     stronger claim.  Returns ``{"checked", "infeasible", "feasible": [prefixes that solved]}``."""

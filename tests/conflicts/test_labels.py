@@ -287,3 +287,36 @@ def test_neighbour_guard_repairs_a_solver_miss(instances, labels):
     # a true MIS passes the guard untouched
     g = NeighbourGuard(make_algorithm("oracle", nlp, CachedOracle(SolverOracle(nlp))), nlp)
     assert g.compute(nlp.variable_names, start=true_mis) == true_mis and g.repairs == 0
+
+
+def test_restart_check_refutes_a_false_conflict_the_neighbour_check_is_not_asked_about(instances, labels):
+    """verify_restarts (the planner's guard): a feasible set returned by the inner method is refuted
+    by fresh starts even with no neighbour check; after max_repairs the guard says so (refuted)
+    instead of handing the false conflict on, and a true MIS passes untouched."""
+    from fnlp_bench.conflicts import DeletionFilter, NeighbourGuard
+    from fnlp_bench.conflicts.guard import refuted_by_restarts
+
+    nlp = instances[11]
+    true_mis = labels[11].mis[0]
+    v = sorted(true_mis, key=nlp._index.__getitem__)[0]
+    miss = frozenset(true_mis - {v})
+    cached = CachedOracle(SolverOracle(nlp))
+    before = cached.stats.calls
+    assert refuted_by_restarts(nlp, cached, miss, 0, 3) is not None
+    assert refuted_by_restarts(nlp, cached, frozenset(true_mis), 0, 3) is None
+    assert cached.stats.calls == before + 2  # both solves are counted
+
+    class AlwaysWrong(DeletionFilter):
+        def compute(self, elements):
+            return miss
+
+    cached = CachedOracle(SolverOracle(nlp))
+    g = NeighbourGuard(AlwaysWrong(cached), nlp, max_checks=0, max_repairs=1, verify_restarts=3)
+    assert g.compute(nlp.variable_names) == miss
+    assert g.refuted and g.refuted_witness is not None and g.repairs == 1
+    assert cached.feasible(miss)
+    # without verify_restarts and without neighbour checks the same false conflict goes through
+    g = NeighbourGuard(AlwaysWrong(CachedOracle(SolverOracle(nlp))), nlp, max_checks=0, max_repairs=1)
+    assert g.compute(nlp.variable_names) == miss and not g.refuted and g.repairs == 0
+    g = NeighbourGuard(make_algorithm("oracle", nlp, CachedOracle(SolverOracle(nlp))), nlp, verify_restarts=3)
+    assert g.compute(nlp.variable_names, start=true_mis) == true_mis and not g.refuted

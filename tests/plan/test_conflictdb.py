@@ -75,3 +75,46 @@ def test_tail_of_a_prefix_nlp_has_the_full_nlps_keyframe_entries():
     assert n >= 30
     with pytest.raises(ValueError, match="x0=False"):
         build_nlp(scene, c, from_keyframe=1)
+
+
+def test_indexed_first_match_equals_trying_every_pattern():
+    """Interned keys, anchor filing and ``since`` change no answer: on every keyframe of every
+    prefix of the crafted problems' NLPs, ``first_match`` finds a pattern iff brute force (each
+    stored pattern matched against raw keys) does, and the first such one."""
+    from fnlp_bench.plan.conflictdb import _match
+
+    checked = hits = 0
+    for name, text in (("handover", "pick r0 b0\nplace r0 b0 table\npick r1 b0\nplace r1 b0 pad1\npick r1 b0"),
+                       ("obstacle", None), ("unreachable", None)):
+        from fnlp_bench.core.goals import parse_goal
+        from fnlp_bench.plan.search import CandidateSearch
+
+        scene, goal, _ = crafted_problem(name)
+        seqs = [parse_actions(text, scene)] if text else []
+        for cand in CandidateSearch(scene, parse_goal(goal, scene), 4).candidates():
+            seqs.append(cand)
+            if len(seqs) > 6:
+                break
+        nlps = [build_nlp(scene, s, x0=False) for s in seqs]
+        db = ConflictDB()
+        for nlp in nlps[:3]:  # patterns: small windows of the first NLPs
+            names = nlp.variable_names
+            for i in range(0, len(names) - 3, max(1, len(names) // 6)):
+                db.add(pattern_of(nlp, names[i:i + 3]))
+        assert len(db) > 3
+        for nlp in nlps:
+            idx, raw = db.new_index(), PrefixIndex()
+            for t, entries in PrefixIndex.keyframe_entries(nlp).items():
+                idx.add_entries(t, entries)
+                raw.add_entries(t, entries)
+                want = next((p for p in db.patterns if p.n_labels <= raw.n_keyframes and _match(p, raw, t)), None)
+                assert db.first_match(idx) is want
+                for since in (1, len(db) // 2):
+                    later = next((p for p in db.patterns[since:]
+                                  if p.n_labels <= raw.n_keyframes and _match(p, raw, t)), None)
+                    assert db.first_match(idx, since=since) is later
+                checked += 1
+                hits += want is not None
+    assert checked > 20 and hits > 3
+    with pytest.raises(ValueError, match="new_index"):
+        ConflictDB().first_match(PrefixIndex())

@@ -143,12 +143,13 @@ def test_pruner_entries_per_transition_are_those_of_the_full_nlp():
     seen: list[tuple] = []
     search = CandidateSearch(scene, parse_goal(p["goal"], scene), 5, prune=lambda pre: seen.append(pre) or False)
     list(itertools.islice(search.candidates(), 200))
-    pruner = _Pruner(scene, ConflictDB(), PlanResult("no-plan", "expert", p["goal"], 5))
+    db = ConflictDB()
+    pruner = _Pruner(scene, db, PlanResult("no-plan", "expert", p["goal"], 5))
     pairs = 0
     for pre in list(dict.fromkeys(seen))[:400]:
         full = PrefixIndex.keyframe_entries(build_nlp(scene, pre, x0=False))
         for t in range(len(pre) + 1):
-            assert pruner.entries(pre, t) == full[t], (pre, t)
+            assert pruner.entries(pre, t) == [(db.intern(k), ts) for k, ts in full[t]], (pre, t)
             pairs += 1
     assert pairs > 1000 and pruner.builds < pairs / 3
 
