@@ -194,7 +194,6 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
             _log(f"[3/4] planner table on {problems}")
             res = run_tamp(runs / "gnn-seed0", problems, ("gnn+e", "gnn+g1", "expert", "general2"),
                            time_budget_s=TAMP_BUDGET_S, workers=workers, progress=_log if progress else None)
-            res["gnn_model_sha256"] = gnn_sha
             write_tamp(res, board.parent, board.name)
 
     _log("[4/4] report")

@@ -161,7 +161,10 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
             tot["infeasible"] += v["infeasible"]
             tot["feasible"] += v["feasible"]
         soundness[setting] = tot
-    return {"problems": problems, "run": None if run is None else str(run), "methods": ms, "limit": limit,
+    from fnlp_bench.bench.table3 import model_checksum  # bench-level sibling; lazy keeps imports light
+
+    return {"problems": problems, "run": None if run is None else str(run),
+            "gnn_model_sha256": None if run is None else model_checksum(run), "methods": ms, "limit": limit,
             "workers": int(workers), "grasp_modes": list(grasp_modes), "time_budget_s": time_budget_s,
             "max_length": max_length, "rows": rows, "per_goal": per_goal,
             "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}

@@ -49,6 +49,11 @@ def test_no_plan_is_proved_by_pruning_not_by_a_timeout():
     r = plan(scene, parse_goal(text, scene), "general1", max_length=4, restarts=1)
     assert r.status == "no-plan" and r.exhausted_lengths == [2, 3, 4]
     assert r.candidates_solved == 1 and r.prefixes_pruned + r.candidates_pruned >= 2
+    # the one stored conflict was checked from fresh starts first (counted inside extraction)
+    assert len(r.conflicts) == 1 and r.verification_nlps == 1 and r.conflicts_refuted == 0
+    assert 0 < r.verification_time_s <= r.extraction_time_s
+    off = plan(scene, parse_goal(text, scene), "general1", max_length=4, restarts=1, verify_restarts=0)
+    assert off.status == "no-plan" and off.verification_nlps == 0
     v = verify_pruned(scene, r.pruned_samples, n=10, restarts=1)
     assert v["checked"] >= 1 and v["feasible"] == []
 
