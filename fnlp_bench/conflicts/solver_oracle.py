@@ -41,7 +41,8 @@ class SolverOracle:
     ``oracle(subset, warm_start=None) -> Verdict``: ``witness`` is solve's witness (dict
     variable name -> value) when feasible, ``solve_time_s`` solve's time.  ``exclude_types``
     drops whole constraint types (e.g. ``{"Collision"}``: a relaxed oracle whose infeasible
-    verdicts imply those of the full one).  Counters: ``calls``, ``calls_feasible``,
+    verdicts imply those of the full one).  ``staged``: solve's staged second start (default; the
+    planner turns it off, docs/planning.md).  Counters: ``calls``, ``calls_feasible``,
     ``calls_infeasible``, ``solver_time_s``.
     """
 
@@ -54,8 +55,10 @@ class SolverOracle:
         restarts: int = DEFAULT_RESTARTS,
         seed: int = 0,
         exclude_types: Iterable[str] = (),
+        staged: bool = True,
     ) -> None:
         self.nlp = nlp
+        self.staged = bool(staged)
         self.restarts = int(restarts)
         self.seed = int(seed)
         self.exclude_types = frozenset(exclude_types)
@@ -71,12 +74,12 @@ class SolverOracle:
     def relaxed(self, exclude_types: Iterable[str]) -> SolverOracle:
         """A new oracle on the same NLP and options with ``exclude_types`` added."""
         return SolverOracle(self.nlp, restarts=self.restarts, seed=self.seed,
-                            exclude_types=self.exclude_types | frozenset(exclude_types))
+                            exclude_types=self.exclude_types | frozenset(exclude_types), staged=self.staged)
 
     def __call__(self, subset: Iterable[str], warm_start: Mapping[str, np.ndarray] | None = None) -> Verdict:
         names = sorted(set(subset), key=self.nlp._index.__getitem__)
         kw = dict(restarts=self.restarts, seed=self.seed, warm_start=dict(warm_start) if warm_start else None,
-                  exclude_types=self.exclude_types)
+                  exclude_types=self.exclude_types, staged=self.staged)
         res = solve(self.nlp, names, **kw)
         self.last_result = res
         self.solver_time_s += res.solve_time_s

@@ -51,6 +51,11 @@ MAX_CACHED_PREFIXES = 200_000
 #: stronger solve of the (small) conflict is worth its cost.  10 refutes the false conflicts the
 #: 3-restart extraction stored on tamp-v2 (leaderboard/quick-v6/NOTES.md).
 VERIFY_RESTARTS = 10
+#: the extraction oracle's staged start (``solve(..., staged=)``; on, as in labelling and Table III).
+#: A staged solve answers "infeasible" at the first time prefix it misses; without it (False) the
+#: tamp-v2 table changes both ways (leaderboard/quick-v6/tamp-unstaged/, NOTES.md): faster on
+#: +Robots, slower on +Blocks, more goals solved, more plans later in search order.
+EXTRACTION_STAGED = True
 
 
 def planner_method(name: str) -> str:
@@ -218,7 +223,7 @@ def _extract(nlp, method: str, scorer, seed: int, restarts: int, verify_restarts
     t0 = time.perf_counter()
     scores = scorer(nlp) if method in GNN_METHODS else None
     t_inf = time.perf_counter() - t0
-    cached = CachedOracle(SolverOracle(nlp, restarts=restarts, seed=seed))
+    cached = CachedOracle(SolverOracle(nlp, restarts=restarts, seed=seed, staged=EXTRACTION_STAGED))
     inner = make_algorithm(PLANNER_METHODS[method], nlp, cached, scores=scores)
     alg = NeighbourGuard(inner, nlp, seed, verify_restarts=verify_restarts)
     conflict = alg.compute(nlp.variable_names)

@@ -320,3 +320,24 @@ def test_restart_check_refutes_a_false_conflict_the_neighbour_check_is_not_asked
     assert g.compute(nlp.variable_names) == miss and not g.refuted and g.repairs == 0
     g = NeighbourGuard(make_algorithm("oracle", nlp, CachedOracle(SolverOracle(nlp))), nlp, verify_restarts=3)
     assert g.compute(nlp.variable_names, start=true_mis) == true_mis and not g.refuted
+
+
+def test_solver_oracle_passes_its_staged_option_on(instances, monkeypatch):
+    """SolverOracle's ``staged`` option (the planner's EXTRACTION_STAGED) reaches solve, and the
+    expert's relaxed oracles derived from the oracle keep it."""
+    import fnlp_bench.conflicts.solver_oracle as so
+
+    nlp = instances[11]
+    seen = []
+    real = so.solve
+
+    def spy(*a, **kw):
+        seen.append(kw.get("staged"))
+        return real(*a, **kw)
+
+    monkeypatch.setattr(so, "solve", spy)
+    o = SolverOracle(nlp, staged=False)
+    o(nlp.variable_names[:4])
+    o.relaxed({"Collision"})(nlp.variable_names[:4])
+    SolverOracle(nlp)(nlp.variable_names[:4])
+    assert seen == [False, False, True]
