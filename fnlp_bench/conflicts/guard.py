@@ -18,7 +18,7 @@ from fnlp_bench.conflicts.cache import CachedOracle
 from fnlp_bench.nlp import FactoredNLP
 from fnlp_bench.solve import solve
 
-__all__ = ["refuted_by_neighbour_witness", "refuted_by_restarts", "GUARD_CHECKS", "VERIFY_SEED_OFFSET",
+__all__ = ["refuted_by_neighbour_witness", "solve_from_witness", "refuted_by_restarts", "GUARD_CHECKS", "VERIFY_SEED_OFFSET",
            "NeighbourGuard"]
 
 
@@ -41,12 +41,20 @@ def refuted_by_neighbour_witness(nlp: FactoredNLP, cached: CachedOracle, m: froz
         ver = cached.verdict(rest)
         if not ver.feasible or ver.witness is None:
             return None  # not even minimal: leave it to certification
-        r = solve(nlp, order, restarts=1, seed=seed + 1, warm_start=dict(ver.witness), staged=False)
-        if count:  # these solves bypass the cache: count them as its own calls
-            cached.count_external_call(r.feasible, r.solve_time_s)
-        if r.feasible:
-            return r.witness
+        w = solve_from_witness(nlp, cached, order, ver.witness, seed, count=count)
+        if w is not None:
+            return w
     return None
+
+
+def solve_from_witness(nlp: FactoredNLP, cached: CachedOracle, names, witness: dict, seed: int,
+                       count: bool = True) -> dict | None:
+    """One solve of ``G[names]`` started from ``witness`` (the rest from ``nlp.x0``): its witness,
+    else None.  ``count``: add the solve to ``cached.stats`` (it bypasses the cache)."""
+    r = solve(nlp, list(names), restarts=1, seed=seed + 1, warm_start=dict(witness), staged=False)
+    if count:
+        cached.count_external_call(r.feasible, r.solve_time_s)
+    return r.witness if r.feasible else None
 
 
 #: seed offset of :func:`refuted_by_restarts` (its starts differ from the extraction's own)

@@ -41,8 +41,8 @@ class SolverOracle:
     ``oracle(subset, warm_start=None) -> Verdict``: ``witness`` is solve's witness (dict
     variable name -> value) when feasible, ``solve_time_s`` solve's time.  ``exclude_types``
     drops whole constraint types (e.g. ``{"Collision"}``: a relaxed oracle whose infeasible
-    verdicts imply those of the full one).  ``staged``: solve's staged second start (default; the
-    planner turns it off, docs/planning.md).  Counters: ``calls``, ``calls_feasible``,
+    verdicts imply those of the full one).  ``staged``: solve's staged second start (default on;
+    the planner's ``EXTRACTION_STAGED`` can turn it off, docs/planning.md).  Counters: ``calls``, ``calls_feasible``,
     ``calls_infeasible``, ``solver_time_s``.
     """
 

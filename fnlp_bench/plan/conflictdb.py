@@ -113,6 +113,11 @@ def pattern_of(nlp: FactoredNLP, conflict: Iterable[str], source: str = "") -> P
     return Pattern(tuple(cons), variables, len(times), source)
 
 
+def _intern(table: dict[tuple, int], key: tuple) -> int:
+    """The id of ``key`` in key table ``table`` (the next free id for a new key)."""
+    return table.setdefault(key, len(table))
+
+
 class PrefixIndex:
     """The constraints of a growing prefix, keyed for matching: ``(sig, ((kind, entity), ...))`` ->
     list of keyframe tuples; :meth:`add_entries` adds the constraints whose newest keyframe is ``t``.
@@ -153,7 +158,7 @@ class PrefixIndex:
         keys = self.keys
         for key, times in entries:
             if keys is not None and not isinstance(key, int):
-                key = keys.setdefault(key, len(keys))
+                key = _intern(keys, key)
             self.index.setdefault(key, []).append(times)
             added.append(key)
         self._added.append(added)
@@ -290,7 +295,7 @@ class ConflictDB:
 
     def intern(self, key: tuple) -> int:
         """The id of ``key`` in this database's key table (a new id for a new key)."""
-        return self.keys.setdefault(key, len(self.keys))
+        return _intern(self.keys, key)
 
     def new_index(self) -> PrefixIndex:
         """An empty :class:`PrefixIndex` over this database's key table."""

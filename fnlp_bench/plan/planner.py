@@ -16,11 +16,12 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
 
 from fnlp_bench.conflicts import CachedOracle, Expert, NeighbourGuard, SolverOracle, Stats, make_algorithm
+from fnlp_bench.conflicts.guard import solve_from_witness
 from fnlp_bench.core.actions import Action, apply, initial_state, next_grasp_modes, parse_actions
 from fnlp_bench.core.goals import Goal
 from fnlp_bench.core.scene import Scene
@@ -210,10 +211,24 @@ class _Pruner:
         return hit
 
 
-def _extract(nlp, method: str, scorer, seed: int, restarts: int, verify_restarts: int = VERIFY_RESTARTS):
-    """One conflict of ``nlp`` with ``method``: (conflict, solver calls, wall time, inference time,
-    the cache, refuted, the guard; with no conflict the cache's verdict on the whole NLP holds a
-    witness; the guard's ``verify_calls`` / ``verify_time_s`` are part of the calls and time).
+class _Extraction(NamedTuple):
+    """What :func:`_extract` returns (``verify_*``: the guard's restart checks, inside ``calls`` and
+    ``wall_s``)."""
+
+    conflict: frozenset | None
+    calls: int
+    wall_s: float
+    inference_s: float
+    cached: CachedOracle
+    refuted: bool
+    verify_calls: int
+    verify_time_s: float
+
+
+def _extract(nlp, method: str, scorer, seed: int, restarts: int,
+             verify_restarts: int = VERIFY_RESTARTS) -> _Extraction:
+    """One conflict of ``nlp`` with ``method`` (:class:`_Extraction`); with no conflict the
+    cache's verdict on the whole NLP holds a witness.
 
     ``refuted``: the guard refuted even the conflict of its last repair (the 3-restart oracle kept
     calling feasible subgraphs infeasible, a sign that the candidate may be feasible after all).
@@ -234,13 +249,13 @@ def _extract(nlp, method: str, scorer, seed: int, restarts: int, verify_restarts
     calls, refuted = int(alg.stats.calls + relaxed), bool(alg.refuted)
     if conflict is not None and refuted:
         conflict = None
-        r = solve(nlp, restarts=1, seed=seed + 1, warm_start=dict(alg.refuted_witness), staged=False)
+        w = solve_from_witness(nlp, cached, nlp.variable_names, alg.refuted_witness, seed)
         calls += 1
-        cached.count_external_call(r.feasible, r.solve_time_s)
-        if r.feasible:
-            cached.record_feasible(nlp.variable_names, r.witness)
+        if w is not None:
+            cached.record_feasible(nlp.variable_names, w)
             refuted = False
-    return conflict, calls, time.perf_counter() - t0, t_inf, cached, refuted, alg
+    return _Extraction(conflict, calls, time.perf_counter() - t0, t_inf, cached, refuted,
+                       alg.verify_calls, alg.verify_time_s)
 
 
 def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None = None, *,
@@ -296,19 +311,19 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
         witness = r.witness if r.feasible else None
         conflict = None
         if witness is None:
-            conflict, calls, wall, t_inf, cached, refuted, guard = _extract(nlp, method, scorer, seed, restarts,
-                                                                            verify_restarts)
-            res.verification_nlps += guard.verify_calls
-            res.verification_time_s += guard.verify_time_s
+            ex = _extract(nlp, method, scorer, seed, restarts, verify_restarts)
+            conflict = ex.conflict
             res.extractions += 1
-            res.extraction_nlps += calls
-            res.extraction_time_s += wall
-            res.inference_time_s += t_inf
-            if refuted:  # no conflict survived the guard: the candidate is dropped, nothing learned
+            res.extraction_nlps += ex.calls
+            res.extraction_time_s += ex.wall_s
+            res.inference_time_s += ex.inference_s
+            res.verification_nlps += ex.verify_calls
+            res.verification_time_s += ex.verify_time_s
+            if ex.refuted:  # no conflict survived the guard: the candidate is dropped, nothing learned
                 res.conflicts_refuted += 1
             elif conflict is None:  # extraction solved the whole NLP after all (a first-solve miss)
                 res.extractions_without_conflict += 1
-                witness = cached.verdict(nlp.variable_names).witness
+                witness = ex.cached.verdict(nlp.variable_names).witness
         if witness is not None:
             rep = check_witness(nlp, dict(witness)) if pybullet else None
             if rep is None or rep.ok:
