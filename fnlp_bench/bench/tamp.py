@@ -28,7 +28,7 @@ from fnlp_bench.core.actions import apply, initial_state, parse_actions
 from fnlp_bench.core.goals import parse_goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
-from fnlp_bench.plan import GNN_METHODS, plan, planner_method, verify_pruned
+from fnlp_bench.plan import GNN_METHODS, plan, planner_method, planner_options, verify_pruned
 from fnlp_bench.plan.problems import SETTINGS, load_problems
 from fnlp_bench.plan.search import TOP_ONLY, actions_from, check_grasp_modes
 from fnlp_bench.solve import limit_blas_threads
@@ -59,12 +59,12 @@ def _init_worker(run: str | None) -> None:
 
 
 def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed: int, scorer=None,
-              grasp_modes: Sequence[str] = TOP_ONLY) -> dict:
+              grasp_modes: Sequence[str] = TOP_ONLY, options: dict | None = None) -> dict:
     """One (problem, method): the plan summary (no conflicts) with id, setting and pruned samples."""
     scene = Scene.from_json(p["scene_json"])
     goal = parse_goal(p["goal"], scene)
     r = plan(scene, goal, method, scorer=_WORKER_SCORER if scorer is None else scorer, max_length=max_length,
-             time_budget_s=time_budget_s, seed=seed, grasp_modes=grasp_modes)
+             time_budget_s=time_budget_s, seed=seed, grasp_modes=grasp_modes, **planner_options(options))
     s = r.summary()
     s.pop("conflicts")
     s.update(id=p["id"], setting=p["setting"], pruned_samples=[list(x) for x in r.pruned_samples])
@@ -74,9 +74,12 @@ def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed:
 def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequence[str] = ("gnn+e", "expert"),
              *, limit: int | None = None, time_budget_s: float = 300.0, max_length: int = 10, verify: int = 50,
              seed: int = 0, root: Path | str = "datasets/problems", workers: int = 1,
-             grasp_modes: Sequence[str] = TOP_ONLY, progress: Callable[[str], None] | None = None) -> dict:
+             grasp_modes: Sequence[str] = TOP_ONLY, progress: Callable[[str], None] | None = None,
+             options: dict | None = None) -> dict:
     """Plan every goal of ``problems`` with every method; per (setting, method) sums (module docstring).
-    ``grasp_modes``: as :func:`~fnlp_bench.plan.plan`'s."""
+    ``grasp_modes``: as :func:`~fnlp_bench.plan.plan`'s; ``options``: planner settings
+    (:data:`~fnlp_bench.plan.PLANNER_OPTIONS`, recorded in the result as ``planner_options``)."""
+    options = planner_options(options)
     ms = [planner_method(m) for m in methods]
     grasp_modes = check_grasp_modes(grasp_modes)
     if int(workers) < 1:
@@ -102,12 +105,12 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
     done: dict[int, dict] = {}
     if int(workers) == 1:
         for i, (p, m) in enumerate(tasks):
-            done[i] = _plan_one(p, m, max_length, time_budget_s, seed, scorer, grasp_modes)
+            done[i] = _plan_one(p, m, max_length, time_budget_s, seed, scorer, grasp_modes, options)
             report(done[i])
     else:
         with ProcessPoolExecutor(max_workers=int(workers), mp_context=mp.get_context("spawn"),
                                  initializer=_init_worker, initargs=(str(run) if gnn else None,)) as ex:
-            futs = {ex.submit(_plan_one, p, m, max_length, time_budget_s, seed, None, grasp_modes): i
+            futs = {ex.submit(_plan_one, p, m, max_length, time_budget_s, seed, None, grasp_modes, options): i
                     for i, (p, m) in enumerate(tasks)}
             for f in as_completed(futs):
                 done[futs[f]] = f.result()
@@ -166,6 +169,7 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
     return {"problems": problems, "run": None if run is None else str(run),
             "gnn_model_sha256": None if run is None else model_checksum(run), "methods": ms, "limit": limit,
             "workers": int(workers), "grasp_modes": list(grasp_modes), "time_budget_s": time_budget_s,
+            "planner_options": options,
             "max_length": max_length, "rows": rows, "per_goal": per_goal,
             "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}
 

@@ -21,6 +21,9 @@ def plan(scene: Path = typer.Option(..., "--scene", help="Scene JSON (fnlp-bench
          max_length: int = typer.Option(10, "--max-length", min=0, help="Longest candidate plan (actions)."),
          time_budget: Optional[float] = typer.Option(None, "--time-budget", help="Stop after this many seconds."),
          restarts: int = typer.Option(3, min=1, help="SLSQP restarts per verdict."),
+         extraction_restarts: Optional[int] = typer.Option(None, "--extraction-restarts", min=1,
+                                                           help="Restarts of conflict extraction's questions "
+                                                           "(default: --restarts)."),
          seed: int = SEED_OPT,
          as_json: bool = typer.Option(False, "--json", help="Print the full JSON result."),
          witness_out: Optional[Path] = typer.Option(None, help="Write the plan's witness (JSON) here."),
@@ -50,7 +53,8 @@ def plan(scene: Path = typer.Option(..., "--scene", help="Scene JSON (fnlp-bench
                                     f"{r.extraction_nlps} extraction NLPs, {r.total_time_s:.1f} s")
 
     res = run_plan(sc, g, method, run, max_length=max_length, time_budget_s=time_budget, seed=seed,
-                   restarts=restarts, progress=show, grasp_modes=grasp_modes.split(","))
+                   restarts=restarts, progress=show, grasp_modes=grasp_modes.split(","),
+                   extraction_restarts=extraction_restarts)
     if bar is not None:
         bar.close()
     if witness_out is not None and res.witness is not None:
@@ -74,13 +78,25 @@ def tamp(run: Optional[Path] = RUN_OPT,
          verify: int = typer.Option(50, help="Pruned candidates solved for the soundness count."),
          workers: int = typer.Option(1, help="Processes planning (goal, method) pairs, one core each."),
          grasp_modes: str = typer.Option("top", "--grasp-modes", help="Comma-separated grasp modes each pick and "
-                                         "handover is tried with, in order.")) -> None:
+                                         "handover is tried with, in order."),
+         extraction_restarts: Optional[int] = typer.Option(None, "--extraction-restarts", min=1,
+                                                           help="Restarts of conflict extraction's questions "
+                                                           "(default: the candidate solve's, 3)."),
+         verify_restarts: Optional[int] = typer.Option(None, "--verify-restarts", min=0,
+                                                       help="Fresh starts each conflict must resist before it is "
+                                                       "stored (default 10; 0: the neighbour-witness check only)."),
+         extraction_staged: Optional[bool] = typer.Option(None, "--extraction-staged/--no-extraction-staged",
+                                                          help="The staged start in conflict extraction's solves "
+                                                          "(default on).")) -> None:
     """The planner table (paper §V-E): leaderboard/VERSION/tamp.{md,csv,json}."""
     from fnlp_bench.bench.tamp import run_tamp, write_tamp  # lazy: scipy, torch
 
     ms = [m.strip() for m in methods.split(",") if m.strip()]
     result = run_tamp(run, problems, ms, limit=limit, time_budget_s=time_budget, verify=verify, workers=workers,
-                      grasp_modes=grasp_modes.split(","), progress=lambda s: typer.echo(s, err=True))
+                      grasp_modes=grasp_modes.split(","), progress=lambda s: typer.echo(s, err=True),
+                      options={k: v for k, v in (("extraction_restarts", extraction_restarts),
+                                                 ("verify_restarts", verify_restarts),
+                                                 ("extraction_staged", extraction_staged)) if v is not None})
     paths = write_tamp(result, out_root, version)
     emit({"written": [str(p) for p in paths], "rows": result["rows"]})
 

@@ -100,7 +100,8 @@ def label_reducer(nlp: FactoredNLP):
 
 def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | None = None,
               budget_time_s: float | None = None, seed: int = 0, *, restarts: int = DEFAULT_RESTARTS,
-              cached: CachedOracle | None = None, search_restarts: int | None = None) -> Labels:
+              cached: CachedOracle | None = None, search_restarts: int | None = None,
+              recheck_larger_than: int = LARGE_MIS) -> Labels:
     """Enumerate and certify up to ``max_mis`` MIS of ``nlp`` (MARCO + windowed QuickXplain).
 
     Budgets bound the enumeration (solver calls / seconds); the full-NLP check and the
@@ -113,6 +114,8 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
     ``restarts`` before it is kept -- so each labelled MIS has an infeasible verdict of the
     same standard as the NLP's own, and a candidate that solves is dropped (counted in
     ``dropped_false_mis``, ``complete`` becomes False).  A caller's ``cached`` is used as is.
+    Every MIS of more than ``recheck_larger_than`` variables is then re-solved with
+    ``RECHECK_FACTOR`` x the restarts and a fresh seed (0: every MIS).
     """
     t0 = time.perf_counter()
     own = cached is None
@@ -135,8 +138,9 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
     mis = sorted(res.mis, key=lambda m: sorted(nlp._index[v] for v in m))
     # Large conflicts are suspicious: a local solver misses solutions of big subgraphs more often
     # than of small ones, and a miss on a big feasible set then looks like a big "MIS" whose
-    # one-smaller subsets all solve.  Re-solve every MIS larger than LARGE_MIS variables with
-    # RECHECK_FACTOR x the restarts and a fresh seed; drop it if a witness turns up.
+    # one-smaller subsets all solve.  Re-solve every MIS larger than recheck_larger_than variables
+    # (default LARGE_MIS) with RECHECK_FACTOR x the restarts and a fresh seed; drop it if a witness
+    # turns up.
     complete = res.complete
     dropped = 0
     kept = []
@@ -163,7 +167,7 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
                 dropped += 1
                 complete = False
                 continue
-        if len(m) > LARGE_MIS:
+        if len(m) > recheck_larger_than:
             r = solve(nlp, sorted(m, key=nlp._index.__getitem__), restarts=RECHECK_FACTOR * restarts,
                       seed=seed + 7919)
             if r.feasible:

@@ -74,6 +74,12 @@ class Preset:
     max_mis: int = 10  #: conflicts enumerated per NLP
     budget_calls: int = 600  #: solver calls per NLP's enumeration (deterministic budget)
     restarts: int = 3  #: SLSQP restarts per verdict
+    #: restarts of the enumeration's questions (``label_nlp(search_restarts=)``; None: its default,
+    #: ``restarts - 1``).  Every MIS found is re-solved with ``restarts`` before it is kept either way.
+    search_restarts: int | None = None
+    #: MIS with more variables are re-solved with 10x the restarts and a fresh seed before they are
+    #: kept (``label_nlp(recheck_larger_than=)``; None: its default, ``LARGE_MIS`` = 12; 0: every MIS)
+    recheck_larger_than: int | None = None
     note: str = ""
 
     def split(self, name: str) -> SplitSpec:
@@ -87,6 +93,9 @@ class Preset:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["splits"] = {k: _split_dict(v) for k, v in self.splits.items()}
+        for k in ("search_restarts", "recheck_larger_than"):
+            if d[k] is None:  # left out: the configs of the presets made before the field stay
+                del d[k]
         return d
 
 
@@ -183,9 +192,20 @@ PRESETS: dict[str, Preset] = {
         Preset("paper-v3", _standard(4800, 500, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6), shard_size=16,
                budget_calls=800,
                note="paper-v2's recipe with grasp modes (GRASP_MIX_V6) and a held-out test split of 500 NLPs"),
+        Preset("quick-v7", _standard(480, 128, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6,
+                                     n_actions=64), shard_size=8, budget_calls=250, search_restarts=1,
+               recheck_larger_than=0,
+               note="quick-v6's scenes and sequences, labelled faster and checked harder: one restart (the "
+                    "NLP's initial values) per enumeration question (search_restarts=1; quick-v6: 2, the second "
+                    "a staged start), and every MIS re-solved with 30 restarts and a fresh seed before it is "
+                    "kept (recheck_larger_than=0; quick-v6: only MIS of more than 12 variables) "
+                    "(leaderboard/quick-v7/NOTES.md)"),
+        Preset("paper-v4", _standard(4800, 500, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6), shard_size=16,
+               budget_calls=800, search_restarts=1, recheck_larger_than=0,
+               note="paper-v3 with quick-v7's labelling (search_restarts=1, recheck_larger_than=0)"),
     )
 }
-ALIASES = {"tiny": "tiny-v2", "quick": "quick-v6", "paper": "paper-v3"}
+ALIASES = {"tiny": "tiny-v2", "quick": "quick-v7", "paper": "paper-v4"}
 
 
 def get_preset(name: str) -> Preset:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, NamedTuple, Sequence
+from typing import Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -31,7 +31,8 @@ from fnlp_bench.plan.conflictdb import ConflictDB, PrefixIndex, pattern_of
 from fnlp_bench.plan.search import TOP_ONLY, CandidateSearch, check_grasp_modes
 from fnlp_bench.solve import DEFAULT_RESTARTS, check_witness, limit_blas_threads, solve
 
-__all__ = ["PLANNER_METHODS", "GNN_METHODS", "PlanResult", "plan", "planner_method", "verify_pruned"]
+__all__ = ["PLANNER_METHODS", "GNN_METHODS", "PLANNER_OPTIONS", "PlanResult", "plan", "planner_method",
+           "planner_options", "verify_pruned"]
 
 #: planner method name -> :func:`fnlp_bench.conflicts.make_algorithm` method
 PLANNER_METHODS: dict[str, str] = {
@@ -57,6 +58,23 @@ VERIFY_RESTARTS = 10
 #: tamp-v2 table changes both ways (leaderboard/quick-v6/tamp-unstaged/, NOTES.md): faster on
 #: +Robots, slower on +Blocks, more goals solved, more plans later in search order.
 EXTRACTION_STAGED = True
+#: restarts of conflict extraction's questions (None: the candidate solve's ``restarts``), the
+#: planner's counterpart of a preset's ``search_restarts``: every conflict is checked by the guard
+#: (neighbour witnesses, :data:`VERIFY_RESTARTS` fresh starts) before it is stored.
+EXTRACTION_RESTARTS: int | None = None
+#: the settings of :func:`plan` a planner table may vary (``fnlp-bench tamp`` options), with defaults
+PLANNER_OPTIONS: dict[str, object] = {"extraction_restarts": EXTRACTION_RESTARTS, "verify_restarts": VERIFY_RESTARTS,
+                                      "extraction_staged": EXTRACTION_STAGED}
+
+
+def planner_options(options: Mapping[str, object] | None = None) -> dict[str, object]:
+    """:data:`PLANNER_OPTIONS` updated with ``options`` (an unknown name is a UserError)."""
+    out = dict(PLANNER_OPTIONS)
+    for k, v in (options or {}).items():
+        if k not in out:
+            raise UserError(f"unknown planner option {k!r}{suggest(k, out)}; use one of {', '.join(out)}")
+        out[k] = v
+    return out
 
 
 def planner_method(name: str) -> str:
@@ -226,7 +244,7 @@ class _Extraction(NamedTuple):
 
 
 def _extract(nlp, method: str, scorer, seed: int, restarts: int,
-             verify_restarts: int = VERIFY_RESTARTS) -> _Extraction:
+             verify_restarts: int = VERIFY_RESTARTS, staged: bool = EXTRACTION_STAGED) -> _Extraction:
     """One conflict of ``nlp`` with ``method`` (:class:`_Extraction`); with no conflict the
     cache's verdict on the whole NLP holds a witness.
 
@@ -238,7 +256,7 @@ def _extract(nlp, method: str, scorer, seed: int, restarts: int,
     t0 = time.perf_counter()
     scores = scorer(nlp) if method in GNN_METHODS else None
     t_inf = time.perf_counter() - t0
-    cached = CachedOracle(SolverOracle(nlp, restarts=restarts, seed=seed, staged=EXTRACTION_STAGED))
+    cached = CachedOracle(SolverOracle(nlp, restarts=restarts, seed=seed, staged=staged))
     inner = make_algorithm(PLANNER_METHODS[method], nlp, cached, scores=scores)
     alg = NeighbourGuard(inner, nlp, seed, verify_restarts=verify_restarts)
     conflict = alg.compute(nlp.variable_names)
@@ -262,7 +280,8 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
          max_length: int = DEFAULT_MAX_LENGTH, time_budget_s: float | None = None, seed: int = 0,
          restarts: int = DEFAULT_RESTARTS, verify_restarts: int = VERIFY_RESTARTS, scorer: Callable | None = None,
          progress: Callable[[PlanResult], None] | None = None, pybullet: bool = True,
-         grasp_modes: Sequence[str] = TOP_ONLY) -> PlanResult:
+         grasp_modes: Sequence[str] = TOP_ONLY, extraction_restarts: int | None = EXTRACTION_RESTARTS,
+         extraction_staged: bool = EXTRACTION_STAGED) -> PlanResult:
     """Plan for ``goal`` in ``scene`` (module docstring).
 
     ``method``: a key of :data:`PLANNER_METHODS`; the GNN methods need ``run`` (a training run
@@ -273,9 +292,15 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
     ``progress(result)`` is called after each candidate.  ``grasp_modes``: the modes each pick and
     handover is tried with, in order (:mod:`fnlp_bench.plan.search`; default ``top`` only).
     ``verify_restarts``: fresh starts each conflict must resist before it is stored
-    (:data:`VERIFY_RESTARTS`; 0 = only the neighbour-witness guard).
+    (:data:`VERIFY_RESTARTS`; 0 = only the neighbour-witness guard).  ``restarts``: the candidate
+    solve's; ``extraction_restarts``, ``extraction_staged``: the restarts and staged start of
+    conflict extraction's questions (:data:`EXTRACTION_RESTARTS`, None = ``restarts``;
+    :data:`EXTRACTION_STAGED`).  :data:`PLANNER_OPTIONS` names the settings a table may vary.
     """
     limit_blas_threads()
+    if extraction_restarts is not None and int(extraction_restarts) < 1:
+        raise UserError(f"extraction_restarts must be >= 1, got {extraction_restarts}")
+    ex_restarts = int(restarts if extraction_restarts is None else extraction_restarts)
     method = planner_method(method)
     if method in GNN_METHODS and scorer is None:
         if run is None:
@@ -311,7 +336,7 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
         witness = r.witness if r.feasible else None
         conflict = None
         if witness is None:
-            ex = _extract(nlp, method, scorer, seed, restarts, verify_restarts)
+            ex = _extract(nlp, method, scorer, seed, ex_restarts, verify_restarts, bool(extraction_staged))
             conflict = ex.conflict
             res.extractions += 1
             res.extraction_nlps += ex.calls

@@ -76,6 +76,9 @@ PROBLEM_SETS: dict[str, ProblemSetSpec] = {
                               refuted=True),
     "tamp-mini-v2": ProblemSetSpec("tamp-mini-v2", 2, 1, "the first 2 goals per setting of tamp-v2 (a smoke run)",
                                    base="tamp-v2", refuted=True),
+    "tamp-val-v1": ProblemSetSpec("tamp-val-v1", 5, 2, "5 goals per setting drawn as tamp-v2 with another root seed: "
+                                  "the validation set on which planner settings are chosen (never a result)",
+                                  refuted=True),
 }
 
 

@@ -204,11 +204,11 @@ def test_malformed_files(tiny, pred_file, tmp_path):
 
 def test_evaluator_knows_its_dataset(tiny, pred_file):
     data, _ = tiny
-    for name in ("quick", "quick-v6"):
+    for name in ("quick", "quick-v7"):
         ev = Evaluator(name)
-        assert ev.dataset == "quick-v6" and ev.splits == {"train": 480, "test": 128, "blocks": 128, "robots": 128,
+        assert ev.dataset == "quick-v7" and ev.splits == {"train": 480, "test": 128, "blocks": 128, "robots": 128,
                                                           "actions": 64}
-        assert "quick-v6" in ev.expected_input_format and PREDICTIONS_FORMAT in ev.expected_input_format
+        assert "quick-v7" in ev.expected_input_format and PREDICTIONS_FORMAT in ev.expected_input_format
         assert "p_feasible" in ev.expected_input_format and "FEASIBLE" in ev.expected_input_format
         assert "acc_infeasible" in ev.expected_output_format and "found_over_total" in ev.expected_output_format
     assert Evaluator(threshold=0.25).threshold == 0.25 and Evaluator().dataset is None
@@ -217,7 +217,7 @@ def test_evaluator_knows_its_dataset(tiny, pred_file):
     with pytest.raises(UserError, match="unknown preset 'quik'; did you mean 'quick'"):
         Evaluator("quik")
     preds = load_predictions(pred_file, data, ["blocks"])["blocks"]
-    with pytest.raises(UserError, match="holds dataset 'tiny-v2', this Evaluator scores 'quick-v6'"):
+    with pytest.raises(UserError, match="holds dataset 'tiny-v2', this Evaluator scores 'quick-v7'"):
         Evaluator("quick").evaluate_split(data, "blocks", preds)
     assert Evaluator("tiny").evaluate_split(data, "blocks", preds) == Evaluator().evaluate_split(data, "blocks", preds)
 

@@ -51,6 +51,23 @@ def test_workers_change_only_the_times(tmp_path):
     assert one["soundness"] == two["soundness"]
 
 
+def test_planner_options_are_recorded_and_checked(tmp_path):
+    """A table's planner settings (fnlp-bench tamp --verify-restarts ...) are in its JSON; an
+    unknown setting is a one-line UserError before anything runs."""
+    import pytest
+
+    from fnlp_bench.errors import UserError
+    from fnlp_bench.plan import PLANNER_OPTIONS
+
+    _problem_set(tmp_path)
+    res = run_tamp(None, "crafted", ["expert"], root=tmp_path, max_length=4, verify=0, limit=1,
+                   options={"verify_restarts": 0, "extraction_restarts": 1})
+    assert res["planner_options"] == {**PLANNER_OPTIONS, "verify_restarts": 0, "extraction_restarts": 1}
+    assert all(g["verification_nlps"] == 0 for g in res["per_goal"])
+    with pytest.raises(UserError, match="unknown planner option 'verify'"):
+        run_tamp(None, "crafted", ["expert"], root=tmp_path, options={"verify": 3})
+
+
 def test_disagreements_name_the_method_whose_plan_comes_later_in_search_order():
     from fnlp_bench.bench.tamp import plan_disagreements, search_rank
     from fnlp_bench.core.goals import parse_goal

@@ -192,6 +192,50 @@ def test_labels_consistent(instances, labels, seed):
 
 
 @pytest.mark.parametrize("seed", INFEASIBLE_SEEDS)
+def test_one_search_restart_finds_the_same_certified_labels(instances, labels, seed):
+    """quick-v7's labelling (one restart per enumeration question) on the instances above: the
+    same MIS and labels as the default (two), each MIS still certified with fresh full-restart
+    solves, with fewer infeasible-verdict restarts spent."""
+    nlp, ref = instances[seed], labels[seed]
+    lab = label_nlp(nlp, search_restarts=1)
+    assert not lab.feasible and lab.complete and all(lab.certified)
+    assert sorted(map(sorted, lab.mis)) == sorted(map(sorted, ref.mis))
+    assert lab.y.tolist() == ref.y.tolist()
+    for m in lab.mis:
+        assert certify_mis(CachedOracle(SolverOracle(nlp)), m, fresh=True)
+    assert lab.stats.solver_time_s > 0
+
+
+def test_recheck_of_every_mis_drops_a_small_solver_miss(instances, labels, monkeypatch):
+    """recheck_larger_than=0 (quick-v7): a small feasible set that reached the kept list (here
+    injected into the enumeration's result, the neighbour check switched off) is re-solved with
+    10x the restarts and a fresh seed and dropped; the default rechecks only MIS of more than
+    LARGE_MIS variables and keeps it.  True MIS survive the recheck."""
+    import dataclasses
+
+    import fnlp_bench.conflicts.labels as L
+
+    nlp = instances[11]
+    true_mis = labels[11].mis[0]
+    miss = frozenset(true_mis - {sorted(true_mis, key=nlp._index.__getitem__)[0]})
+    assert len(miss) <= L.LARGE_MIS
+    real = L.enumerate_mis
+
+    def with_miss(*a, **k):
+        res = real(*a, **k)
+        return dataclasses.replace(res, mis=[*res.mis, miss])
+
+    monkeypatch.setattr(L, "enumerate_mis", with_miss)
+    monkeypatch.setattr(L, "refuted_by_neighbour_witness", lambda *a, **k: None)
+    monkeypatch.setattr(L, "certify_mis", lambda *a, **k: True)
+    kept = label_nlp(nlp, search_restarts=3)  # no re-solve at a lower standard either
+    assert miss in kept.mis and kept.dropped_false_mis == 0
+    lab = label_nlp(nlp, search_restarts=3, recheck_larger_than=0)
+    assert miss not in lab.mis and lab.dropped_false_mis == 1 and not lab.complete
+    assert sorted(map(sorted, lab.mis)) == sorted(map(sorted, labels[11].mis))
+
+
+@pytest.mark.parametrize("seed", INFEASIBLE_SEEDS)
 def test_windowed_shrink_finds_the_same_mis_as_plain_quickxplain(instances, labels, seed):
     """Labelling shrinks MARCO candidates with a time-window search + QuickXplain
     (``label_reducer``); on a complete enumeration it must give exactly the MIS that plain

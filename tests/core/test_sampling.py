@@ -60,7 +60,7 @@ def test_matched_presets_change_only_the_actions_split():
             assert a.to_dict()["splits"][split] == b.to_dict()["splits"][split]
         assert "handover_weight" not in a.to_dict()["splits"]["actions"]
         assert b.splits["actions"].handover_weight == pytest.approx(0.779995)
-    assert get_preset("quick").name == "quick-v6" and get_preset("paper").name == "paper-v3"
+    assert get_preset("quick").name == "quick-v7" and get_preset("paper").name == "paper-v4"
 
 
 def test_v6_presets_add_a_test_split_and_grasp_modes_only():
@@ -74,6 +74,19 @@ def test_v6_presets_add_a_test_split_and_grasp_modes_only():
             strip = lambda d: {k: v for k, v in d.items() if k not in ("n", "grasp_modes")}  # noqa: E731
             assert strip(a[split]) == strip(b[split])
             assert "grasp_modes" not in a[split] and b[split]["grasp_modes"]
+
+
+def test_v7_presets_change_only_the_labelling_checks():
+    """quick-v7 / paper-v4 are quick-v6 / paper-v3 with one restart per enumeration question and
+    every MIS rechecked: the same splits (so the same scenes and sequences, NLP for NLP); presets
+    made before the fields leave them out of their config, so their datasets' config.json still
+    match on resume."""
+    for old, new in (("quick-v6", "quick-v7"), ("paper-v3", "paper-v4")):
+        a, b = get_preset(old).to_dict(), get_preset(new).to_dict()
+        assert "search_restarts" not in a and b.pop("search_restarts") == 1
+        assert "recheck_larger_than" not in a and b.pop("recheck_larger_than") == 0
+        assert {k: v for k, v in a.items() if k not in ("name", "note")} == \
+            {k: v for k, v in b.items() if k not in ("name", "note")}
 
 
 #: random_sequence(scene, L, rng) for L = 5, 6, 8, 9 on random_scene(default_rng(5)), computed with

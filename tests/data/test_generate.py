@@ -41,7 +41,7 @@ def test_registry_is_consistent():
         # presets made before the held-out test split keep their four splits
         assert p.name == name and set(SPLITS) - {"test"} <= set(p.splits) <= set(SPLITS)
         assert 0 < p.n_val() < p.splits["train"].n
-    assert get_preset("quick").name == "quick-v6" and "test" not in PRESETS["quick-v5"].splits
+    assert get_preset("quick").name == "quick-v7" and "test" not in PRESETS["quick-v5"].splits
     assert SPLITS.index("test") == 4  # appended: the older splits' instance seeds do not move
     assert "grasp_modes" not in PRESETS["quick-v5"].to_dict()["splits"]["train"]  # the old draw: left out
     assert PRESETS["quick-v6"].splits["train"].grasp_mix() == {"pick": {"top": 1.0, "flip": 1.0},

@@ -58,6 +58,27 @@ def test_no_plan_is_proved_by_pruning_not_by_a_timeout():
     assert v["checked"] >= 1 and v["feasible"] == []
 
 
+def test_extraction_restarts_reach_the_extraction_oracle_only(monkeypatch):
+    import fnlp_bench.plan.planner as planner
+
+    seen = []
+
+    class Recording(planner.SolverOracle):
+        def __init__(self, nlp, **kw):
+            seen.append(kw["restarts"])
+            super().__init__(nlp, **kw)
+
+    monkeypatch.setattr(planner, "SolverOracle", Recording)
+    scene, text, _ = crafted_problem("unreachable")
+    r = plan(scene, parse_goal(text, scene), "general1", max_length=4, restarts=2, extraction_restarts=1)
+    assert r.status == "no-plan" and seen == [1]  # one extraction, its oracle at 1 restart
+    seen.clear()
+    plan(scene, parse_goal(text, scene), "general1", max_length=4, restarts=2)
+    assert seen == [2]  # default: the candidate solve's restarts
+    with pytest.raises(UserError, match="extraction_restarts must be >= 1"):
+        plan(scene, parse_goal(text, scene), "general1", extraction_restarts=0)
+
+
 def test_time_budget_stops_inside_the_search():
     scene, text, _ = crafted_problem("obstacle")
     r = plan(scene, parse_goal(text, scene), "expert", time_budget_s=0.0)
