@@ -52,7 +52,7 @@ __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"
 
 #: planning problem set of the planner table (``tamp=True``) per preset family
 TAMP_PROBLEMS = {"tiny": "tamp-mini-v2", "quick": "tamp-v2", "paper": "tamp-v2"}
-#: seconds per goal and method of the planner table (the committed quick-v6 table's budget)
+#: seconds per goal and method of the planner table (the committed quick-v6 and quick-v7 tables' budget)
 TAMP_BUDGET_S = 120.0
 
 #: seeds and Table-III sizes per preset family
