@@ -57,17 +57,23 @@ def test_unknown_set_is_a_user_error():
 
 
 def test_committed_refuted_sets_agree_and_record_their_refutation():
-    """tamp-mini-v2 is tamp-v2's first 2 goals per setting; every problem says which length was refuted."""
+    """tamp-mini-v2 is tamp-v2's first 2 goals per setting; every problem says which length was refuted.
+    A refutation is the staged solver's verdict: robots-08's shortest plan (4 actions) was found
+    feasible by a later planner run (leaderboard/quick-v7/NOTES.md), and it is the only such problem."""
     full, mini = load_problems("tamp-v2", ROOT), load_problems("tamp-mini-v2", ROOT)
     assert PROBLEM_SETS["tamp-v2"].refuted and len(full) == 30
     key = lambda p: (p["id"], p["goal"], p["scene_json"], p["shortest_length"], p["shortest_candidates"])
     by_id = {p["id"]: key(p) for p in full}
     assert [key(p) for p in mini] == [by_id[p["id"]] for p in mini] and len(mini) == 6
+    missed = set()
     for p in full:
         goal = parse_goal(p["goal"], Scene.from_json(p["scene_json"]))
         assert p["shortest_length"] >= 2 * len(goal.relations) and p["shortest_candidates"] >= 1
         if p.get("first_feasible_length") is not None:  # measured: the refuted length was not enough
-            assert p["first_feasible_length"] > p["shortest_length"]
+            assert p["first_feasible_length"] >= p["shortest_length"]
+            if p["first_feasible_length"] == p["shortest_length"]:
+                missed.add(p["id"])
+    assert missed == {"robots-08"}
 
 
 def test_shortest_refuted_accepts_out_of_reach_goals_and_rejects_a_feasible_shortest_plan():
