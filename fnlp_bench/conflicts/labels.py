@@ -101,7 +101,7 @@ def label_reducer(nlp: FactoredNLP):
 def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | None = None,
               budget_time_s: float | None = None, seed: int = 0, *, restarts: int = DEFAULT_RESTARTS,
               cached: CachedOracle | None = None, search_restarts: int | None = None,
-              recheck_larger_than: int = LARGE_MIS) -> Labels:
+              recheck_larger_than: int | None = None) -> Labels:
     """Enumerate and certify up to ``max_mis`` MIS of ``nlp`` (MARCO + windowed QuickXplain).
 
     Budgets bound the enumeration (solver calls / seconds); the full-NLP check and the
@@ -115,8 +115,10 @@ def label_nlp(nlp: FactoredNLP, max_mis: int | None = 10, budget_calls: int | No
     same standard as the NLP's own, and a candidate that solves is dropped (counted in
     ``dropped_false_mis``, ``complete`` becomes False).  A caller's ``cached`` is used as is.
     Every MIS of more than ``recheck_larger_than`` variables is then re-solved with
-    ``RECHECK_FACTOR`` x the restarts and a fresh seed (0: every MIS).
+    ``RECHECK_FACTOR`` x the restarts and a fresh seed (None: ``LARGE_MIS``; 0: every MIS).
     """
+    if recheck_larger_than is None:
+        recheck_larger_than = LARGE_MIS
     t0 = time.perf_counter()
     own = cached is None
     if cached is None:

@@ -110,7 +110,7 @@ def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict
     build_s = time.perf_counter() - t0
     lab = label_nlp(nlp, max_mis=preset.max_mis, budget_calls=preset.budget_calls, seed=s % (2**31),
                     restarts=preset.restarts, search_restarts=preset.search_restarts,
-                    **({} if preset.recheck_larger_than is None else {"recheck_larger_than": preset.recheck_larger_than}))
+                    recheck_larger_than=preset.recheck_larger_than)
     idx = nlp._index
     record = {
         "nlp_id": f"{split}-{index:06d}",
