@@ -45,6 +45,7 @@ __all__ = [
     "next_grasp_modes",
     "valid_actions",
     "is_applicable",
+    "successor",
     "check_action_names",
 ]
 
@@ -124,9 +125,10 @@ class InvalidAction(UserError):
 # ----------------------------------------------------------------------------------------
 def _check_name(scene: Scene, name: str, want: tuple[str, ...], role: str) -> None:
     """Check that ``name`` is an entity of one of the kinds in ``want`` ('table', 'robot', 'object')."""
-    pool = [n for kind, names in (("table", scene.table_names), ("robot", scene.robot_names), ("object", scene.object_names)) if kind in want for n in names]
-    if name in pool:
+    groups = (("table", scene.table_names), ("robot", scene.robot_names), ("object", scene.object_names))
+    if any(name in names for kind, names in groups if kind in want):
         return
+    pool = [n for kind, names in groups if kind in want for n in names]
     label = " or ".join(want)
     if name in scene.names:
         kind = scene.kind_of(name)
@@ -275,12 +277,14 @@ def _holds_text(state: SymbolicState, robot: str) -> str:
     return "it holds nothing" if h is None else f"it holds {h}"
 
 
-def _why_not(state: SymbolicState, action: Action, scene: Scene) -> str | None:
-    """Reason why ``action`` is not applicable in ``state`` (None if it is)."""
-    try:
-        check_action_names(action, scene)
-    except UserError as e:
-        return str(e)
+def _why_not(state: SymbolicState, action: Action, scene: Scene, names: bool = True) -> str | None:
+    """Reason why ``action`` is not applicable in ``state`` (None if it is).  ``names=False``
+    skips the name check (for actions built from the scene's own names)."""
+    if names:
+        try:
+            check_action_names(action, scene)
+        except UserError as e:
+            return str(e)
     r, o = action.robot, action.obj
     if action.kind == "pick":
         if state.holding[r] is not None:
@@ -329,6 +333,12 @@ def apply(state: SymbolicState, action: Action, scene: Scene) -> SymbolicState:
     reason = _why_not(state, action, scene)
     if reason is not None:
         raise InvalidAction(reason, action)
+    return successor(state, action)
+
+
+def successor(state: SymbolicState, action: Action) -> SymbolicState:
+    """The state after ``action``, which must be applicable in ``state`` (not checked: for actions
+    that :func:`valid_actions` returned; :func:`apply` checks, then calls this)."""
     parents = dict(state.parents)
     holding = dict(state.holding)
     r, o = action.robot, action.obj
@@ -388,21 +398,21 @@ def valid_actions(state: SymbolicState, scene: Scene) -> list[Action]:
     ``o``, then ``handover`` to every other empty-handed robot.
     """
     out: list[Action] = []
-    for r in scene.robot_names:
+    for r in scene.robot_names:  # the actions are built from the scene's names: no name check
         held = state.holding.get(r)
         if held is None:
             for o in scene.objects:
                 a = Action("pick", r, o.name)
-                if is_applicable(state, a, scene):
+                if _why_not(state, a, scene, names=False) is None:
                     out.append(a)
             continue
         for s in (*scene.table_names, *scene.object_names):
             a = Action("place", r, held, s)
-            if is_applicable(state, a, scene):
+            if _why_not(state, a, scene, names=False) is None:
                 out.append(a)
         for w in scene.robot_names:
             a = Action("handover", r, held, w)
-            if is_applicable(state, a, scene):
+            if _why_not(state, a, scene, names=False) is None:
                 out.append(a)
     return out
 

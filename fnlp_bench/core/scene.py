@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -180,7 +181,9 @@ class Scene:
     objects: tuple[Object, ...]
 
     # ------------------------------------------------------------------ lookup
-    @property
+    # The name tuples are cached on first use (a scene is immutable; the search asks for them
+    # millions of times).
+    @cached_property
     def names(self) -> tuple[str, ...]:
         """All entity names in order tables, robots, objects."""
         return (
@@ -189,15 +192,15 @@ class Scene:
             + tuple(o.name for o in self.objects)
         )
 
-    @property
+    @cached_property
     def table_names(self) -> tuple[str, ...]:
         return tuple(t.name for t in self.tables)
 
-    @property
+    @cached_property
     def robot_names(self) -> tuple[str, ...]:
         return tuple(r.name for r in self.robots)
 
-    @property
+    @cached_property
     def object_names(self) -> tuple[str, ...]:
         return tuple(o.name for o in self.objects)
 

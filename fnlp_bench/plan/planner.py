@@ -22,7 +22,7 @@ import numpy as np
 
 from fnlp_bench.conflicts import CachedOracle, Expert, NeighbourGuard, SolverOracle, Stats, make_algorithm
 from fnlp_bench.conflicts.guard import solve_from_witness
-from fnlp_bench.core.actions import Action, apply, initial_state, next_grasp_modes, parse_actions
+from fnlp_bench.core.actions import Action, initial_state, next_grasp_modes, parse_actions, successor
 from fnlp_bench.core.goals import Goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError, suggest
@@ -164,6 +164,7 @@ class _Pruner:
         self.checked: dict[tuple[Action, ...], int] = {}
         self.prefix: tuple[Action, ...] = ()
         self.by_transition: dict[tuple, list[tuple]] = {}
+        self.shifted: dict[tuple, list[tuple]] = {}  # (transition, t) -> its entries at keyframe t
         self.states: dict[tuple[Action, ...], tuple] = {}
         self.memo: dict[int, object] = {}  # canonical forms of shared parameter arrays
         self.builds = 0
@@ -180,7 +181,7 @@ class _Pruner:
                 st, modes, moved = self._state(prefix[:-1])
                 a = prefix[-1]
                 m = next_grasp_modes(dict(modes), a)
-                hit = (apply(st, a, self.scene), frozenset(m.items()), moved | {a.obj})
+                hit = (successor(st, a), frozenset(m.items()), moved | {a.obj})  # the search's actions
             self.states[prefix] = hit
         return hit
 
@@ -188,6 +189,9 @@ class _Pruner:
         """The :class:`PrefixIndex` entries of keyframe ``t`` of ``prefix`` (``t <= len(prefix)``),
         keys as ids of the database's key table."""
         key = ("start",) if t == 0 else (prefix[t - 1], *self._state(prefix[:t - 1]))
+        hit = self.shifted.get((key, t))
+        if hit is not None:
+            return hit
         rel = self.by_transition.get(key)
         if rel is None:
             if len(self.by_transition) > MAX_CACHED_PREFIXES:
@@ -199,7 +203,10 @@ class _Pruner:
             ent = PrefixIndex.keyframe_entries(tail, [t], memo=self.memo)[t]
             rel = [(self.db.intern(k), tuple(x - t for x in times)) for k, times in ent]
             self.by_transition[key] = rel
-        return [(k, tuple(x + t for x in times)) for k, times in rel]
+        if len(self.shifted) > MAX_CACHED_PREFIXES:
+            self.shifted.clear()
+        out = self.shifted[(key, t)] = [(k, tuple(x + t for x in times)) for k, times in rel]
+        return out
 
     def __call__(self, prefix: tuple[Action, ...]) -> bool:
         n_db = len(self.db)

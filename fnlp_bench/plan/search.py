@@ -17,7 +17,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from typing import Callable, Iterator, Sequence
 
-from fnlp_bench.core.actions import GRASP_MODES, Action, SymbolicState, apply, initial_state, valid_actions
+from fnlp_bench.core.actions import GRASP_MODES, Action, SymbolicState, initial_state, successor, valid_actions
 from fnlp_bench.core.geometry import DEFAULT_GRASP
 from fnlp_bench.core.goals import Goal
 from fnlp_bench.core.scene import Scene
@@ -142,7 +142,7 @@ class CandidateSearch:
                     self._pop_path(path)
                 continue
             a = todo.pop(0)
-            nxt = apply(state, a, self.scene)
+            nxt = successor(state, a)  # a is one of actions_from's: applicable
             depth = len(path) + 1
             if depth + lower_bound(self.goal, nxt) > L:
                 continue

@@ -15,6 +15,7 @@ from fnlp_bench.core.actions import (
     parse_action,
     parse_actions,
     simulate,
+    successor,
     valid_actions,
 )
 from fnlp_bench.errors import UserError
@@ -175,7 +176,8 @@ def test_valid_actions_agree_with_apply(scene):
             assert va, "some action is always possible"
             assert len(set(va)) == len(va)
             for a in va:
-                apply(state, a, scene)  # must not raise
+                nxt = apply(state, a, scene)  # must not raise
+                assert successor(state, a) == nxt  # the search's unchecked step agrees
             # every other well-formed action is rejected
             for kind in ("pick", "place", "handover"):
                 for r in scene.robot_names:
