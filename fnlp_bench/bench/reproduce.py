@@ -52,8 +52,9 @@ __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"
 
 #: planning problem set of the planner table (``tamp=True``) per preset family
 TAMP_PROBLEMS = {"tiny": "tamp-mini-v2", "quick": "tamp-v2", "paper": "tamp-v2"}
-#: seconds per goal and method of the planner table (the committed quick-v6 and quick-v7 tables' budget)
-TAMP_BUDGET_S = 120.0
+#: seconds per goal and method of the planner table (quick-v7's committed table; quick-v6's used 120 s,
+#: which cut General 2 off on four goals and Expert on one: leaderboard/quick-v7/NOTES.md)
+TAMP_BUDGET_S = 300.0
 
 #: seeds and Table-III sizes per preset family
 PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},
@@ -188,7 +189,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
         tj, problems = board / "tamp.json", TAMP_PROBLEMS[family]
         done_t = json.loads(tj.read_text()) if tj.exists() else {}
         gnn_sha = model_checksum(runs / "gnn-seed0")
-        if done_t.get("problems") == problems and done_t.get("gnn_model_sha256") == gnn_sha:
+        if (done_t.get("problems") == problems and done_t.get("gnn_model_sha256") == gnn_sha
+                and done_t.get("time_budget_s") == TAMP_BUDGET_S):
             _log("[3/4] planner table: done, skipped")
         else:
             _log(f"[3/4] planner table on {problems}")

@@ -4,7 +4,9 @@ total planning time, and the paper's numbers beside ours: :func:`run_tamp`, :fun
 (``leaderboard/<version>/tamp.{md,csv,json}``).
 
 The soundness of pruning is counted too: ``verify`` pruned prefixes per setting (spread over every
-run) are solved, each must be infeasible (footer of the table).
+run) are solved, each must be infeasible; and as many stored conflicts are solved again from
+:data:`~fnlp_bench.plan.planner.RECHECK_RESTARTS` fresh starts, which counts the false conflicts
+that passed the planner's check (footer of the table, ``conflict_recheck`` in the JSON).
 
 ``workers > 1`` plans the (goal, method) pairs in that many spawned processes, one BLAS and one
 torch thread each (each loads the run's GNN once); every number but the times is the same as with
@@ -28,7 +30,9 @@ from fnlp_bench.core.actions import apply, initial_state, parse_actions
 from fnlp_bench.core.goals import parse_goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
-from fnlp_bench.plan import GNN_METHODS, plan, planner_method, planner_options, verify_pruned
+from fnlp_bench.plan import (GNN_METHODS, plan, planner_method, planner_options, recheck_conflicts, stored_conflicts,
+                             verify_pruned)
+from fnlp_bench.plan.planner import RECHECK_RESTARTS
 from fnlp_bench.plan.problems import SETTINGS, load_problems
 from fnlp_bench.plan.search import TOP_ONLY, actions_from, check_grasp_modes
 from fnlp_bench.solve import limit_blas_threads
@@ -67,7 +71,8 @@ def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed:
              time_budget_s=time_budget_s, seed=seed, grasp_modes=grasp_modes, **planner_options(options))
     s = r.summary()
     s.pop("conflicts")
-    s.update(id=p["id"], setting=p["setting"], pruned_samples=[list(x) for x in r.pruned_samples])
+    s.update(id=p["id"], setting=p["setting"], pruned_samples=[list(x) for x in r.pruned_samples],
+             conflict_samples=[[list(a), list(v)] for a, v in stored_conflicts(r)])
     return s
 
 
@@ -117,9 +122,11 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
                 report(done[futs[f]])
     per_goal: list[dict] = []
     samples: dict[str, list] = {s: [] for s in SETTINGS}
+    stored: dict[str, list] = {s: [] for s in SETTINGS}
     for i, (p, _) in enumerate(tasks):
         s = done[i]
         samples[p["setting"]].extend((p["scene_json"], tuple(x)) for x in s.pop("pruned_samples"))
+        stored[p["setting"]].extend((p["scene_json"], (tuple(a), tuple(v))) for a, v in s.pop("conflict_samples"))
         per_goal.append(s)
     rows = []
     for setting in SETTINGS:
@@ -148,22 +155,8 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
                 "paper_extraction_nlps": None if paper is None else paper[1],
             })
     disagreements = plan_disagreements(per_goal, probs)
-    soundness = {}
-    for setting, smp in samples.items():
-        if not smp:
-            soundness[setting] = {"checked": 0, "infeasible": 0, "feasible": []}
-            continue
-        by_scene: dict[str, list] = {}
-        for sj, pre in smp:
-            by_scene.setdefault(sj, []).append(pre)
-        per = max(1, verify // len(by_scene))
-        tot = {"checked": 0, "infeasible": 0, "feasible": []}
-        for sj, pres in by_scene.items():
-            v = verify_pruned(Scene.from_json(sj), pres, n=per, seed=seed)
-            tot["checked"] += v["checked"]
-            tot["infeasible"] += v["infeasible"]
-            tot["feasible"] += v["feasible"]
-        soundness[setting] = tot
+    soundness = _spread_check(samples, verify_pruned, verify, seed)
+    recheck = _spread_check(stored, recheck_conflicts, verify, seed)
     from fnlp_bench.bench.table3 import model_checksum  # bench-level sibling; lazy keeps imports light
 
     return {"problems": problems, "run": None if run is None else str(run),
@@ -171,7 +164,28 @@ def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequenc
             "workers": int(workers), "grasp_modes": list(grasp_modes), "time_budget_s": time_budget_s,
             "planner_options": options,
             "max_length": max_length, "rows": rows, "per_goal": per_goal,
-            "disagreements": disagreements, "soundness": soundness, "wall_time_s": time.perf_counter() - t0}
+            "disagreements": disagreements, "soundness": soundness, "conflict_recheck": recheck,
+            "wall_time_s": time.perf_counter() - t0}
+
+
+def _spread_check(samples: dict[str, list], check: Callable, n: int, seed: int) -> dict[str, dict]:
+    """Per setting, ``check(scene, items, n=..., seed=)`` on about ``n`` of its ``(scene_json, item)``
+    samples, spread evenly over its scenes; the counts summed (``checked``, ``infeasible``,
+    ``feasible``)."""
+    out = {}
+    for setting, smp in samples.items():
+        tot = {"checked": 0, "infeasible": 0, "feasible": []}
+        by_scene: dict[str, list] = {}
+        for sj, item in smp:
+            by_scene.setdefault(sj, []).append(item)
+        per = max(1, n // len(by_scene)) if by_scene else 0
+        for sj, items in by_scene.items():
+            v = check(Scene.from_json(sj), items, n=per, seed=seed)
+            tot["checked"] += v["checked"]
+            tot["infeasible"] += v["infeasible"]
+            tot["feasible"] += v["feasible"]
+        out[setting] = tot
+    return out
 
 
 def search_rank(scene: Scene, goal, plan_text: Sequence[str], grasp_modes: Sequence[str] = TOP_ONLY) -> tuple[int, ...]:
@@ -280,6 +294,7 @@ def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str 
     lines += ["", "Extraction time includes the planner's check of every conflict before it is stored "
               "(\"of which verification\": fresh starts, the same rule for every method; docs/planning.md).",
               f"Soundness of pruning: {inf} of {chk} pruned prefixes solved are infeasible ({per_setting}).",
+              *_recheck_line(result),
               f"Goals where the methods' plans differ: {len(result['disagreements'])}"
               + ("" if not result["disagreements"] else
                  " (" + "; ".join(f"{x['id']}: " + ", ".join(f"{m} {w}" for m, w in x.get("why", {}).items())
@@ -290,3 +305,15 @@ def write_tamp(result: dict, out_root: Path | str = "leaderboard", version: str 
               + (f", first {result['limit']} goals per setting" if result["limit"] else "") + "."]
     pm.write_text("\n".join(lines) + "\n")
     return [pj, pc, pm]
+
+
+def _recheck_line(result: dict) -> list[str]:
+    """The footer line of the stored-conflict recheck (none for tables made before it)."""
+    rc = result.get("conflict_recheck")
+    if not rc:
+        return []
+    chk = sum(v["checked"] for v in rc.values())
+    bad = sum(len(v["feasible"]) for v in rc.values())
+    per = ", ".join(f"{k}: {len(v['feasible'])}/{v['checked']}" for k, v in rc.items())
+    return [f"Stored conflicts solved again from {RECHECK_RESTARTS} fresh starts: {bad} of {chk} solve, i.e. were false "
+            f"conflicts that passed the planner's check ({per})."]

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 from fnlp_bench.plan.conflictdb import ConflictDB, Pattern, PrefixIndex, pattern_of
 from fnlp_bench.plan.planner import (GNN_METHODS, PLANNER_METHODS, PLANNER_OPTIONS, PlanResult, plan,
-                                     planner_method, planner_options, verify_pruned)
+                                     planner_method, planner_options, recheck_conflicts, stored_conflicts,
+                                     verify_pruned)
 from fnlp_bench.plan.search import CandidateSearch, actions_from, lower_bound
 
 __all__ = ["plan", "PlanResult", "PLANNER_METHODS", "GNN_METHODS", "PLANNER_OPTIONS", "planner_options", "planner_method", "verify_pruned",
+           "recheck_conflicts", "stored_conflicts",
            "ConflictDB", "Pattern", "PrefixIndex", "pattern_of", "CandidateSearch", "actions_from", "lower_bound"]

@@ -62,6 +62,10 @@ EXTRACTION_STAGED = True
 #: planner's counterpart of a preset's ``search_restarts``: every conflict is checked by the guard
 #: (neighbour witnesses, :data:`VERIFY_RESTARTS` fresh starts) before it is stored.
 EXTRACTION_RESTARTS: int | None = None
+#: fresh starts of :func:`recheck_conflicts` (3x the check a conflict passed before it was stored),
+#: and the offset of their seeds (starts that neither extraction nor that check made)
+RECHECK_RESTARTS = 30
+RECHECK_SEED_OFFSET = 1000
 #: the settings of :func:`plan` a planner table may vary (``fnlp-bench tamp`` options), with defaults
 PLANNER_OPTIONS: dict[str, object] = {"extraction_restarts": EXTRACTION_RESTARTS, "verify_restarts": VERIFY_RESTARTS,
                                       "extraction_staged": EXTRACTION_STAGED}
@@ -389,6 +393,33 @@ def plan(scene: Scene, goal: Goal, method: str = "gnn+e", run: Path | str | None
                                     or res.exhausted_lengths[-1] != res.max_length):
         res.status = "budget"  # the search stopped on the budget between candidates
     return res
+
+
+def stored_conflicts(result: PlanResult) -> list[tuple[tuple[str, ...], tuple[str, ...]]]:
+    """The conflicts ``result`` stored, as ``(candidate actions, conflict variables)`` (for
+    :func:`recheck_conflicts`)."""
+    return [(tuple(c["source"]), tuple(c["variables"])) for c in result.conflicts if "variables" in c]
+
+
+def recheck_conflicts(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = RECHECK_RESTARTS) -> dict:
+    """Solve ``n`` stored conflicts (evenly spread over ``samples``, :func:`stored_conflicts`) again,
+    each ``G[M]`` in its candidate's NLP from ``restarts`` fresh random starts (no staged start,
+    seeds offset by :data:`RECHECK_SEED_OFFSET`): a solution refutes the conflict, a false one the
+    database stored although it passed the planner's check.  Returns ``{"checked", "infeasible",
+    "feasible": [[actions, variables] of those that solved]}``."""
+    samples = list(dict.fromkeys((tuple(a), tuple(v)) for a, v in samples))
+    if not samples:
+        return {"checked": 0, "infeasible": 0, "feasible": []}
+    pick = np.unique(np.linspace(0, len(samples) - 1, min(n, len(samples))).round().astype(int))
+    bad = []
+    for i in pick:
+        acts, names = samples[i]
+        nlp = build_nlp(scene, parse_actions("\n".join(acts), scene))
+        order = sorted(names, key=nlp._index.__getitem__)
+        r = solve(nlp, order, restarts=int(restarts), seed=seed + RECHECK_SEED_OFFSET, staged=False)
+        if r.feasible:
+            bad.append([list(acts), list(order)])
+    return {"checked": int(len(pick)), "infeasible": int(len(pick) - len(bad)), "feasible": bad}
 
 
 def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = VERIFY_RESTARTS) -> dict:

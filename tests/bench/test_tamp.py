@@ -33,11 +33,14 @@ def test_tamp_table_on_crafted_problems(tmp_path):
     assert first_feasible_lengths(res) == {"robots-00": 3, "blocks-00": None}
     snd = res["soundness"]["blocks"]  # the unreachable problem prunes every candidate but one
     assert snd["checked"] >= 1 and snd["infeasible"] == snd["checked"]
+    rc = res["conflict_recheck"]["blocks"]  # its one stored conflict is a true one (a reach certificate)
+    assert rc["checked"] >= 1 and rc["feasible"] == [] and "conflict_samples" not in res["per_goal"][0]
     paths = write_tamp(res, tmp_path / "lb", "v")
     assert [p.name for p in paths] == ["tamp.json", "tamp.csv", "tamp.md"]
     assert json.loads(paths[0].read_text())["rows"] == res["rows"]
     md = paths[2].read_text()
     assert "| robots | expert | 1 | 1 | 3 |" in md and "Soundness of pruning:" in md
+    assert "Stored conflicts solved again from 30 fresh starts: 0 of" in md
 
 
 def test_workers_change_only_the_times(tmp_path):
@@ -48,7 +51,7 @@ def test_workers_change_only_the_times(tmp_path):
     two = run_tamp(None, "crafted", ["expert"], workers=2, **kw)
     timeless = lambda res: [{k: v for k, v in g.items() if not k.endswith("_s")} for g in res["per_goal"]]
     assert timeless(one) == timeless(two) and two["workers"] == 2
-    assert one["soundness"] == two["soundness"]
+    assert one["soundness"] == two["soundness"] and one["conflict_recheck"] == two["conflict_recheck"]
 
 
 def test_planner_options_are_recorded_and_checked(tmp_path):

@@ -9,7 +9,7 @@ from fnlp_bench.core import parse_actions
 from fnlp_bench.core.goals import parse_goal
 from fnlp_bench.errors import UserError
 from fnlp_bench.nlp import build_nlp
-from fnlp_bench.plan import plan, verify_pruned
+from fnlp_bench.plan import plan, recheck_conflicts, stored_conflicts, verify_pruned
 from fnlp_bench.plan.crafted import crafted_problem
 from fnlp_bench.solve import solve
 
@@ -56,6 +56,23 @@ def test_no_plan_is_proved_by_pruning_not_by_a_timeout():
     assert off.status == "no-plan" and off.verification_nlps == 0
     v = verify_pruned(scene, r.pruned_samples, n=10, restarts=1)
     assert v["checked"] >= 1 and v["feasible"] == []
+
+
+def test_recheck_refutes_a_false_conflict_and_keeps_a_true_one():
+    """recheck_conflicts solves each stored conflict again from fresh starts: the unreachable
+    problem's conflict stays infeasible; a feasible variable set passed off as a conflict solves."""
+    scene, text, _ = crafted_problem("unreachable")
+    r = plan(scene, parse_goal(text, scene), "general1", max_length=2, restarts=1)
+    ((acts, names),) = stored_conflicts(r)
+    assert recheck_conflicts(scene, [(acts, names)], restarts=2) == {"checked": 1, "infeasible": 1, "feasible": []}
+    hand, _, _ = crafted_problem("handover")
+    acts = ("pick r0 b0", "place r0 b0 table")
+    nlp = build_nlp(hand, parse_actions("\n".join(acts), hand))
+    false = tuple(nlp.variable_names[:3])
+    assert solve(nlp, list(false), restarts=1).feasible
+    v = recheck_conflicts(hand, [(acts, false), (acts, false), (acts, false)], restarts=2)
+    assert v["checked"] == 1 and v["infeasible"] == 0  # duplicates are checked once
+    assert v["feasible"] == [[list(acts), sorted(false, key=nlp._index.__getitem__)]]
 
 
 def test_extraction_restarts_reach_the_extraction_oracle_only(monkeypatch):
