@@ -51,7 +51,8 @@ MAX_CACHED_PREFIXES = 200_000
 #: fresh starts a conflict must resist before it enters the database (the guard's
 #: ``verify_restarts``): a false conflict prunes every candidate that contains it, so one more,
 #: stronger solve of the (small) conflict is worth its cost.  10 refutes the false conflicts the
-#: 3-restart extraction stored on tamp-v2 (leaderboard/quick-v6/NOTES.md).
+#: 3-restart extraction stored on tamp-v2 (leaderboard/quick-v6/NOTES.md); on tamp-val-v1, 3 makes
+#: the same solves and stores the same conflicts (leaderboard/quick-v7/NOTES.md).
 VERIFY_RESTARTS = 10
 #: the extraction oracle's staged start (``solve(..., staged=)``; on, as in labelling and Table III).
 #: A staged solve answers "infeasible" at the first time prefix it misses; without it (False) the
