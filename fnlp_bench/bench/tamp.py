@@ -30,9 +30,8 @@ from fnlp_bench.core.actions import apply, initial_state, parse_actions
 from fnlp_bench.core.goals import parse_goal
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.errors import UserError
-from fnlp_bench.plan import (GNN_METHODS, plan, planner_method, planner_options, recheck_conflicts, stored_conflicts,
-                             verify_pruned)
-from fnlp_bench.plan.planner import RECHECK_RESTARTS
+from fnlp_bench.plan import (GNN_METHODS, RECHECK_RESTARTS, plan, planner_method, planner_options, recheck_conflicts,
+                             stored_conflicts, verify_pruned)
 from fnlp_bench.plan.problems import SETTINGS, load_problems
 from fnlp_bench.plan.search import TOP_ONLY, actions_from, check_grasp_modes
 from fnlp_bench.solve import limit_blas_threads
@@ -315,5 +314,5 @@ def _recheck_line(result: dict) -> list[str]:
     chk = sum(v["checked"] for v in rc.values())
     bad = sum(len(v["feasible"]) for v in rc.values())
     per = ", ".join(f"{k}: {len(v['feasible'])}/{v['checked']}" for k, v in rc.items())
-    return [f"Stored conflicts solved again from {RECHECK_RESTARTS} fresh starts: {bad} of {chk} solve, i.e. were false "
-            f"conflicts that passed the planner's check ({per})."]
+    return [f"Stored conflicts solved again from {RECHECK_RESTARTS} fresh starts: {bad} of {chk} solve, i.e. were "
+            f"false conflicts that passed the planner's check ({per})."]

@@ -402,19 +402,24 @@ def stored_conflicts(result: PlanResult) -> list[tuple[tuple[str, ...], tuple[st
     return [(tuple(c["source"]), tuple(c["variables"])) for c in result.conflicts if "variables" in c]
 
 
+def _evenly(samples, n: int) -> list:
+    """At most ``n`` of the distinct ``samples`` (first-seen order), evenly spread over them."""
+    samples = list(dict.fromkeys(samples))
+    if not samples:
+        return []
+    pick = np.unique(np.linspace(0, len(samples) - 1, min(n, len(samples))).round().astype(int))
+    return [samples[i] for i in pick]
+
+
 def recheck_conflicts(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = RECHECK_RESTARTS) -> dict:
     """Solve ``n`` stored conflicts (evenly spread over ``samples``, :func:`stored_conflicts`) again,
     each ``G[M]`` in its candidate's NLP from ``restarts`` fresh random starts (no staged start,
     seeds offset by :data:`RECHECK_SEED_OFFSET`): a solution refutes the conflict, a false one the
     database stored although it passed the planner's check.  Returns ``{"checked", "infeasible",
     "feasible": [[actions, variables] of those that solved]}``."""
-    samples = list(dict.fromkeys((tuple(a), tuple(v)) for a, v in samples))
-    if not samples:
-        return {"checked": 0, "infeasible": 0, "feasible": []}
-    pick = np.unique(np.linspace(0, len(samples) - 1, min(n, len(samples))).round().astype(int))
+    pick = _evenly(((tuple(a), tuple(v)) for a, v in samples), n)
     bad = []
-    for i in pick:
-        acts, names = samples[i]
+    for acts, names in pick:
         nlp = build_nlp(scene, parse_actions("\n".join(acts), scene))
         order = sorted(names, key=nlp._index.__getitem__)
         r = solve(nlp, order, restarts=int(restarts), seed=seed + RECHECK_SEED_OFFSET, staged=False)
@@ -429,14 +434,10 @@ def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: i
 
     A pruned prefix's NLP is a subgraph of every extension's NLP, so its infeasibility is the
     stronger claim.  Returns ``{"checked", "infeasible", "feasible": [prefixes that solved]}``."""
-    samples = list(dict.fromkeys(tuple(s) for s in samples))
-    if not samples:
-        return {"checked": 0, "infeasible": 0, "feasible": []}
-    pick = np.unique(np.linspace(0, len(samples) - 1, min(n, len(samples))).round().astype(int))
+    pick = _evenly((tuple(s) for s in samples), n)
     bad = []
-    for i in pick:
-        acts = parse_actions("\n".join(samples[i]), scene)
-        r = solve(build_nlp(scene, acts), restarts=restarts, seed=seed)
+    for pre in pick:
+        r = solve(build_nlp(scene, parse_actions("\n".join(pre), scene)), restarts=restarts, seed=seed)
         if r.feasible:
-            bad.append(list(samples[i]))
+            bad.append(list(pre))
     return {"checked": int(len(pick)), "infeasible": int(len(pick) - len(bad)), "feasible": bad}
