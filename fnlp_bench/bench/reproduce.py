@@ -46,7 +46,7 @@ from fnlp_bench.bench.table3 import model_checksum, run_table3, write_table3
 from fnlp_bench.bench.tamp import run_tamp, write_tamp
 from fnlp_bench.data import dataset_checksum, generate, get_preset
 from fnlp_bench.errors import UserError
-from fnlp_bench.learn import MODEL_NAMES, default_config, run_data, train
+from fnlp_bench.learn import MODEL_NAMES, TrainConfig, default_config, run_data, train
 
 __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"]
 
@@ -116,6 +116,15 @@ def _trained_on(run: Path) -> str | None:
         return None
 
 
+def _trained_with(run: Path) -> dict | None:
+    """The training config ``run`` records, its missing fields filled with their defaults as they read
+    today (None: none, or an unreadable one)."""
+    try:
+        return TrainConfig.from_dict(json.loads((run / "config.json").read_text())).to_dict()
+    except (OSError, ValueError, TypeError, UserError):
+        return None
+
+
 def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds: int | None = None,
               leaderboard: Path | None = None, table3_n: int | None = None, limit: int | None = None,
               progress: bool = True, tamp: bool = False) -> dict:
@@ -144,9 +153,12 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     data_sha = dataset_checksum(data)  # evaluations of other data are redone
     _log("[2/4] training and evaluating " + ", ".join(MODEL_NAMES) + f" over {n_seeds} seeds")
     jobs = [(model, s) for model in MODEL_NAMES for s in range(n_seeds)]
-    # a run is done when trained on this data (a run of other data, or of none recorded, is retrained)
+    # a run is done when trained on this data with today's config (a run of other data or another
+    # config, or of none recorded, is retrained)
+    configs = {(m, s): default_config(m, seed=s, epochs=plan["epochs"]) for m, s in jobs}
     done = {(m, s): (runs / f"{m}-seed{s}" / "model.pt").exists()
-            and _trained_on(runs / f"{m}-seed{s}") == data_sha for m, s in jobs}
+            and _trained_on(runs / f"{m}-seed{s}") == data_sha
+            and _trained_with(runs / f"{m}-seed{s}") == configs[(m, s)].to_dict() for m, s in jobs}
     to_train = [j for j in jobs if not done[j]]
     if len(to_train) < len(jobs):
         _log(f"  {len(jobs) - len(to_train)} of {len(jobs)} runs already trained, skipped")
@@ -159,8 +171,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
             n = to_train.index((model, s)) + 1
             eta = _eta([m for m, _ in to_train[n - 1:]], walls) if progress else None
             _log(f"  train {model} seed {s}" + (f" ({n}/{len(to_train)}, {format_eta(eta)})" if progress else ""))
-            train(default_config(model, seed=s, epochs=plan["epochs"]), data,
-                  run, progress=False, overwrite=True)
+            train(configs[(model, s)], data, run, progress=False, overwrite=True)
         ev_file, ev_sha = run / "evaluation.json", run / "evaluation.dataset"
         if ev_file.exists() and ev_sha.exists() and ev_sha.read_text().strip() == data_sha:
             ev = json.loads(ev_file.read_text())

@@ -56,6 +56,9 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq | 
           batch_size: Optional[int] = typer.Option(None, min=1, help="NLPs per batch." + _DEFAULT),
           patience: Optional[int] = typer.Option(None, min=1, help="Epochs without a better validation score "
                                                  "before stopping." + _DEFAULT),
+          ema: Optional[float] = typer.Option(None, min=0.0, max=0.9999, help="Decay of the moving average of the "
+                                              "weights that is validated and saved (0 = the last step's "
+                                              "weights)." + _DEFAULT),
           augment: str = typer.Option(None, help="none | half-turn (each training scene turned by pi about "
                                                  "world z with probability 1/2, plus a small jitter) | idle-robot (half-turn, "
                                                  "then one more idle robot 3-4 m away in half the scenes) | idle-entities (idle-robot, "
@@ -86,7 +89,7 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq | 
         TrainConfig.from_dict(start)  # unknown or invalid fields: a UserError naming them
     model = check_model(model or start.get("model", "gnn"), MODEL_NAMES)
     given = {"seed": seed, "epochs": epochs, "hidden": hidden, "rounds": rounds, "lr": lr, "batch_size": batch_size,
-             "patience": patience, "messages": messages, "augment": augment, "geometry": geometry}
+             "patience": patience, "ema": ema, "messages": messages, "augment": augment, "geometry": geometry}
     # the model's defaults, then the config file, then the options given (None: not given)
     over = {**start, **{k: v for k, v in given.items() if v is not None}}
     cfg = default_config(model, **{k: v for k, v in over.items() if k != "model"})

@@ -22,6 +22,7 @@ _INT_MIN = {"hidden": 1, "rounds": 1, "layers": 1, "batch_size": 1, "epochs": 1,
             "threads": 0, "max_actions": 1}
 #: the real fields' ranges: (low, low excluded, high excluded or None); all must be finite
 _REAL_RANGE = {"lr": (0.0, True, None), "weight_decay": (0.0, False, None), "dropout": (0.0, False, 1.0),
+               "ema": (0.0, False, 1.0),
                "grad_clip": (0.0, False, None), "infeasible_weight": (0.0, True, None)}
 
 
@@ -73,6 +74,10 @@ class TrainConfig:
     positions and yaws of ``z^0`` hidden from the encoder: exactly invariant under rigid motions)."""
     grad_clip: float = 5.0
     """Gradient-norm clip (0 = none)."""
+    ema: float = 0.0
+    """Decay of an exponential moving average of the weights, updated after every optimiser step
+    (``torch.optim.swa_utils``; 0 = none).  With it, validation, early stopping and the saved model
+    use the averaged weights, not the last step's."""
     augment: str = "none"
     """Training-time augmentation (GNN only, besides ``none``): ``half-turn`` (each training scene turned
     by π about the world z axis with probability 1/2, then moved by a small random rigid motion,

@@ -26,6 +26,7 @@ from typing import Callable, Mapping
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch.optim.swa_utils import AveragedModel, get_ema_multi_avg_fn
 
 from fnlp_bench.data import dataset_checksum
 from fnlp_bench.errors import UserError
@@ -142,6 +143,10 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
 
     model = build_model(config.model, config).to(config.device)
     opt = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    # the weights that are validated and saved: the model's own, or their moving average
+    averaged = (AveragedModel(model, multi_avg_fn=get_ema_multi_avg_fn(config.ema), use_buffers=True)
+                if config.ema else None)
+    scored = model if averaged is None else averaged.module
     prepare_run_dir(out_dir, overwrite)
     out_dir.mkdir(parents=True, exist_ok=True)
 
@@ -164,9 +169,11 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
             if config.grad_clip:
                 torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             opt.step()
+            if averaged is not None:
+                averaged.update_parameters(model)
             loss_sum += loss.item()
             n_b += 1
-        val = _evaluate(model, source, va_idx, config, w0) if va_idx else {}
+        val = _evaluate(scored, source, va_idx, config, w0) if va_idx else {}
         rec = {"epoch": epoch, "train_loss": loss_sum / max(n_b, 1), "val_loss": val.get("loss"),
                "val_acc_feasible": val.get("acc_feasible"), "val_acc_infeasible": val.get("acc_infeasible"),
                "val_balanced_acc": val.get("balanced_acc"), "time_s": time.perf_counter() - te}
@@ -185,7 +192,7 @@ def train(config: TrainConfig, data_dir: Path | str, out_dir: Path | str, progre
             key = (epoch, 0.0)
         if best_key is None or key > best_key:
             best_key, best_epoch, best_val, stale = key, epoch, val, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            best_state = {k: v.detach().clone() for k, v in scored.state_dict().items()}
         else:
             stale += 1
             if config.patience and stale >= config.patience:

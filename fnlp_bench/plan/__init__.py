@@ -9,11 +9,12 @@ solve, conflicts and learn.
 from __future__ import annotations
 
 from fnlp_bench.plan.conflictdb import ConflictDB, Pattern, PrefixIndex, pattern_of
-from fnlp_bench.plan.planner import (GNN_METHODS, PLANNER_METHODS, PLANNER_OPTIONS, RECHECK_RESTARTS, PlanResult, plan,
+from fnlp_bench.plan.planner import (GNN_METHODS, PLANNER_METHODS, PLANNER_OPTIONS, PRUNED_CHECK_RESTARTS, RECHECK_RESTARTS,
+                                     VERIFY_RESTARTS, PlanResult, plan,
                                      planner_method, planner_options, recheck_conflicts, stored_conflicts,
                                      verify_pruned)
 from fnlp_bench.plan.search import CandidateSearch, actions_from, lower_bound
 
 __all__ = ["plan", "PlanResult", "PLANNER_METHODS", "GNN_METHODS", "PLANNER_OPTIONS", "planner_options", "planner_method", "verify_pruned",
-           "recheck_conflicts", "stored_conflicts", "RECHECK_RESTARTS",
+           "recheck_conflicts", "stored_conflicts", "RECHECK_RESTARTS", "VERIFY_RESTARTS", "PRUNED_CHECK_RESTARTS",
            "ConflictDB", "Pattern", "PrefixIndex", "pattern_of", "CandidateSearch", "actions_from", "lower_bound"]

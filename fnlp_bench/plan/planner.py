@@ -49,11 +49,14 @@ MAX_PRUNED_SAMPLES = 400
 #: prefix states and transitions whose index entries the pruner keeps (each cleared when exceeded)
 MAX_CACHED_PREFIXES = 200_000
 #: fresh starts a conflict must resist before it enters the database (the guard's
-#: ``verify_restarts``): a false conflict prunes every candidate that contains it, so one more,
-#: stronger solve of the (small) conflict is worth its cost.  10 refutes the false conflicts the
-#: 3-restart extraction stored on tamp-v2 (leaderboard/quick-v6/NOTES.md); on tamp-val-v1, 3 makes
-#: the same solves and stores the same conflicts (leaderboard/quick-v7/NOTES.md).
-VERIFY_RESTARTS = 10
+#: ``verify_restarts``): a false conflict prunes every candidate that contains it, so one more
+#: solve of the (small) conflict is worth its cost.  On tamp-val-v1, 3 and 10 make the same solves,
+#: plans and stored conflicts, and 3 costs a third (leaderboard/quick-v7/NOTES.md); 10 was first set
+#: while looking at tamp-v2 (leaderboard/quick-v6/NOTES.md).
+VERIFY_RESTARTS = 3
+#: fresh starts of each pruned prefix in :func:`verify_pruned` (the table's soundness count): more
+#: than a conflict had to resist, so the count can catch what the planner's own check let through
+PRUNED_CHECK_RESTARTS = 10
 #: the extraction oracle's staged start (``solve(..., staged=)``; on, as in labelling and Table III).
 #: A staged solve answers "infeasible" at the first time prefix it misses; without it (False) the
 #: tamp-v2 table changes both ways (leaderboard/quick-v6/tamp-unstaged/, NOTES.md): faster on
@@ -428,9 +431,9 @@ def recheck_conflicts(scene: Scene, samples, n: int = 50, seed: int = 0, restart
     return {"checked": int(len(pick)), "infeasible": int(len(pick) - len(bad)), "feasible": bad}
 
 
-def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = VERIFY_RESTARTS) -> dict:
+def verify_pruned(scene: Scene, samples, n: int = 50, seed: int = 0, restarts: int = PRUNED_CHECK_RESTARTS) -> dict:
     """Solve ``n`` pruned prefixes (evenly spread over ``samples``) from ``restarts`` starts each
-    (as many as a conflict must resist): each must be infeasible.
+    (:data:`PRUNED_CHECK_RESTARTS`, more than a conflict must resist): each must be infeasible.
 
     A pruned prefix's NLP is a subgraph of every extension's NLP, so its infeasibility is the
     stronger claim.  Returns ``{"checked", "infeasible", "feasible": [prefixes that solved]}``."""

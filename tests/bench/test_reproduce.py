@@ -35,6 +35,7 @@ def fakes(monkeypatch):
         run.mkdir(parents=True, exist_ok=True)
         (run / "model.pt").write_bytes(b"")
         (run / "metrics.json").write_text(json.dumps({"data_checksum": "d" * 64}))  # trained on this data
+        (run / "config.json").write_text(json.dumps(config.to_dict()))  # with this config
 
     def run_table3(run, data, splits, n, progress):
         print("[table3] train tiny-000 GNN+g1: 3 solves")  # the real one prints its progress to stdout
@@ -75,6 +76,21 @@ def test_trained_runs_are_skipped_and_not_counted(tmp_path, fakes, capsys):
     assert fakes["trained"] == [("mlp", 1)]
     assert "dataset" in err and "complete, skipped" in err
     assert "7 of 8 runs already trained, skipped" in err and "train mlp seed 1 (1/1, ETA unknown)" in err
+
+
+def test_runs_of_another_config_are_retrained(tmp_path, fakes, capsys):
+    """A run trained with other settings (here: an older config without the weight average the
+    defaults now use) is trained again; the others are kept."""
+    reproduce("tiny", root=tmp_path, workers=1)
+    capsys.readouterr()
+    cfg_file = tmp_path / "runs" / "tiny-v2" / "gnn-seed0" / "config.json"
+    old = json.loads(cfg_file.read_text())
+    old["ema"] = 0.5
+    cfg_file.write_text(json.dumps(old))
+    fakes["trained"].clear()
+    reproduce("tiny", root=tmp_path, workers=1)
+    assert fakes["trained"] == [("gnn", 0)]
+    assert "7 of 8 runs already trained, skipped" in capsys.readouterr().err
 
 
 def test_no_progress_keeps_the_stage_lines_only(tmp_path, fakes, capsys):

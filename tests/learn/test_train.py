@@ -118,6 +118,26 @@ def test_early_stopping_keeps_best_epoch(data, tmp_path):
     assert again["loss"] == pytest.approx(r["best"]["loss"], rel=1e-5)
 
 
+@pytest.mark.parametrize("model", ["gnn", "mlp"])
+def test_weight_average_is_what_is_validated_and_saved(data, tmp_path, model):
+    """With ``ema`` the saved weights are the moving average's at the best epoch: the reloaded model
+    gives the validation metrics train() reported, and they differ from a run without it (same
+    seed, same steps)."""
+    d, _ = data
+    r = train(_fast(model, ema=0.9), d, tmp_path / "ema", progress=False)
+    plain = train(_fast(model), d, tmp_path / "plain", progress=False)
+    assert [h["train_loss"] for h in r["history"]] == [h["train_loss"] for h in plain["history"]]  # same steps
+    assert _strip(r["history"]) != _strip(plain["history"])  # validated on other weights
+    m, cfg = load_model(tmp_path / "ema")
+    assert cfg.ema == 0.9
+    src = load_source(cfg, d, "train")
+    _, va = split_train_val(src, d)
+    again = _evaluate(m, src, va, cfg, r["infeasible_weight"])
+    assert again["loss"] == pytest.approx(r["best"]["loss"], rel=1e-5)
+    with pytest.raises(UserError, match="ema"):
+        _fast(model, ema=1.0)
+
+
 @pytest.mark.parametrize("model", ["gnn", "mlp-seq"])
 def test_checkpoint_round_trip(data, tmp_path, model):
     d, _ = data
