@@ -9,15 +9,15 @@ Every step skips work already done, so an interrupted run resumes where it stopp
 
 * the dataset is generated (or completed) in ``<root>/data/<preset>`` (resumable by shards);
 * each (model, seed) trains into ``<root>/runs/<preset>/<model>-seed<k>`` unless its
-  ``model.pt`` exists, then is evaluated unless its ``evaluation.json`` exists, and its leaderboard
-  record is written;
+  ``model.pt`` exists and was trained on this dataset with today's default config, then is
+  evaluated unless its ``evaluation.json`` exists, and its leaderboard record is written;
 * Table III (conflict extraction race) runs with the first GNN seed unless
   ``<leaderboard>/table3.json`` exists and was computed on the same data (dataset checksum) with
   the same trained GNN (sha256 of its ``model.pt``);
 * with ``tamp=True`` (off by default; ``reproduce --tamp``) the planner table (paper §V-E,
   :mod:`fnlp_bench.bench.tamp`) runs with the first GNN seed on :data:`TAMP_PROBLEMS` of the preset
   family into ``<leaderboard>/tamp.{md,csv,json}`` unless its ``tamp.json`` exists for the same
-  problem set and trained GNN;
+  problem set, trained GNN, budget and planner settings (:data:`~fnlp_bench.plan.PLANNER_OPTIONS`);
 * the report (tables and figures) is rebuilt from the leaderboard records.
 
 Progress goes to stderr (stdout stays the one JSON document the CLI prints): a stage line per
@@ -47,6 +47,7 @@ from fnlp_bench.bench.tamp import run_tamp, write_tamp
 from fnlp_bench.data import dataset_checksum, generate, get_preset
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import MODEL_NAMES, TrainConfig, default_config, run_data, train
+from fnlp_bench.plan import planner_options
 
 __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"]
 
@@ -201,7 +202,8 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
         done_t = json.loads(tj.read_text()) if tj.exists() else {}
         gnn_sha = model_checksum(runs / "gnn-seed0")
         if (done_t.get("problems") == problems and done_t.get("gnn_model_sha256") == gnn_sha
-                and done_t.get("time_budget_s") == TAMP_BUDGET_S):
+                and done_t.get("time_budget_s") == TAMP_BUDGET_S
+                and done_t.get("planner_options") == planner_options()):
             _log("[3/4] planner table: done, skipped")
         else:
             _log(f"[3/4] planner table on {problems}")

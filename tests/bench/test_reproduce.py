@@ -110,3 +110,32 @@ def test_eta_format_and_estimate():
     assert reproduce_module._eta(["gnn", "mlp", "mlp-seq"], {"gnn": [60.0, 40.0], "mlp": [10.0]}) == \
         pytest.approx(50 + 10 + 110 / 3)
     assert reproduce_module._eta(["gnn"], {}) is None
+
+
+def test_planner_table_is_rerun_when_its_settings_are_not_todays(tmp_path, fakes, monkeypatch, capsys):
+    """``--tamp`` reuses a ``tamp.json`` only for the same problems, GNN, budget and planner
+    settings; one made with another conflict check (say, the older 10 fresh starts) is run again."""
+    from fnlp_bench.plan import planner_options
+
+    ran = []
+
+    def run_tamp(run, problems, methods, time_budget_s, workers, progress):
+        ran.append(problems)
+        return {"problems": problems, "gnn_model_sha256": "m" * 64, "time_budget_s": time_budget_s,
+                "planner_options": planner_options()}
+
+    def write_tamp(res, root, version):
+        (root / version).mkdir(parents=True, exist_ok=True)
+        (root / version / "tamp.json").write_text(json.dumps(res))
+
+    monkeypatch.setattr(reproduce_module, "run_tamp", run_tamp)
+    monkeypatch.setattr(reproduce_module, "write_tamp", write_tamp)
+    reproduce("tiny", root=tmp_path, workers=1, tamp=True)
+    reproduce("tiny", root=tmp_path, workers=1, tamp=True)
+    assert ran == ["tamp-mini-v2"] and "planner table: done, skipped" in capsys.readouterr().err
+    tj = tmp_path / "leaderboard" / "tiny-v2" / "tamp.json"
+    old = json.loads(tj.read_text())
+    old["planner_options"]["verify_restarts"] = 10
+    tj.write_text(json.dumps(old))
+    reproduce("tiny", root=tmp_path, workers=1, tamp=True)
+    assert ran == ["tamp-mini-v2", "tamp-mini-v2"]
