@@ -43,7 +43,7 @@ from fnlp_bench.bench.evaluator import evaluate_run
 from fnlp_bench.bench.leaderboard import leaderboard_record, table_splits, write_record
 from fnlp_bench.bench.report import report
 from fnlp_bench.bench.table3 import model_checksum, run_table3, write_table3
-from fnlp_bench.bench.tamp import run_tamp, write_tamp
+from fnlp_bench.bench.tamp import TAMP_BUDGET_S, run_tamp, write_tamp
 from fnlp_bench.data import dataset_checksum, generate, get_preset
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import MODEL_NAMES, TrainConfig, default_config, run_data, train
@@ -53,9 +53,6 @@ __all__ = ["reproduce", "PLAN", "TAMP_PROBLEMS", "format_duration", "format_eta"
 
 #: planning problem set of the planner table (``tamp=True``) per preset family
 TAMP_PROBLEMS = {"tiny": "tamp-mini-v2", "quick": "tamp-v2", "paper": "tamp-v2"}
-#: seconds per goal and method of the planner table (quick-v7's committed table; quick-v6's used 120 s,
-#: which cut General 2 off on four goals and Expert on one: leaderboard/quick-v7/NOTES.md)
-TAMP_BUDGET_S = 300.0
 
 #: seeds and Table-III sizes per preset family
 PLAN = {"tiny": {"seeds": 2, "table3": 1, "epochs": 5},

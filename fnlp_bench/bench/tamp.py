@@ -36,7 +36,7 @@ from fnlp_bench.plan.problems import SETTINGS, load_problems
 from fnlp_bench.plan.search import TOP_ONLY, actions_from, check_grasp_modes
 from fnlp_bench.solve import limit_blas_threads
 
-__all__ = ["PAPER_TAMP", "run_tamp", "write_tamp", "first_feasible_lengths", "plan_disagreements", "search_rank"]
+__all__ = ["PAPER_TAMP", "TAMP_BUDGET_S", "run_tamp", "write_tamp", "first_feasible_lengths", "plan_disagreements", "search_rank"]
 
 #: paper §V-E: (extraction time s, NLPs solved in extraction), summed over 10 goals per setting
 PAPER_TAMP: dict[str, dict[str, tuple[float, int]]] = {
@@ -45,6 +45,10 @@ PAPER_TAMP: dict[str, dict[str, tuple[float, int]]] = {
 }
 
 
+#: seconds per goal and method of a planner table (``fnlp-bench tamp`` and ``reproduce --tamp``): a
+#: reporting limit, set so that no method is cut off on tamp-v2 (General 2 needs 425 s on
+#: robots-08); 120 s and 300 s cut methods off (leaderboard/quick-v7/NOTES.md)
+TAMP_BUDGET_S = 600.0
 _WORKER_SCORER = None  # a worker process's GNN scorer (:func:`_init_worker`)
 
 
@@ -76,7 +80,7 @@ def _plan_one(p: dict, method: str, max_length: int, time_budget_s: float, seed:
 
 
 def run_tamp(run: Path | str | None, problems: str = "tamp-v2", methods: Sequence[str] = ("gnn+e", "expert"),
-             *, limit: int | None = None, time_budget_s: float = 300.0, max_length: int = 10, verify: int = 50,
+             *, limit: int | None = None, time_budget_s: float = TAMP_BUDGET_S, max_length: int = 10, verify: int = 50,
              seed: int = 0, root: Path | str = "datasets/problems", workers: int = 1,
              grasp_modes: Sequence[str] = TOP_ONLY, progress: Callable[[str], None] | None = None,
              options: dict | None = None) -> dict:

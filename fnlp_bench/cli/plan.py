@@ -74,7 +74,8 @@ def tamp(run: Optional[Path] = RUN_OPT,
          version: Optional[str] = typer.Option(None, help="Leaderboard folder (default: the run's dataset preset)."),
          out_root: Path = typer.Option(Path("leaderboard"), "--out-root", help="Leaderboard root folder."),
          limit: Optional[int] = typer.Option(None, help="Only the first N goals per setting."),
-         time_budget: float = typer.Option(300.0, "--time-budget", help="Seconds per goal and method."),
+         time_budget: Optional[float] = typer.Option(None, "--time-budget", help="Seconds per goal and method "
+                                                     "(default: TAMP_BUDGET_S, 600)."),
          verify: int = typer.Option(50, help="Pruned candidates solved for the soundness count."),
          workers: int = typer.Option(1, help="Processes planning (goal, method) pairs, one core each."),
          grasp_modes: str = typer.Option("top", "--grasp-modes", help="Comma-separated grasp modes each pick and "
@@ -84,15 +85,16 @@ def tamp(run: Optional[Path] = RUN_OPT,
                                                            "(default: the candidate solve's, 3)."),
          verify_restarts: Optional[int] = typer.Option(None, "--verify-restarts", min=0,
                                                        help="Fresh starts each conflict must resist before it is "
-                                                       "stored (default 10; 0: the neighbour-witness check only)."),
+                                                       "stored (default 3; 0: the neighbour-witness check only)."),
          extraction_staged: Optional[bool] = typer.Option(None, "--extraction-staged/--no-extraction-staged",
                                                           help="The staged start in conflict extraction's solves "
                                                           "(default on).")) -> None:
     """The planner table (paper §V-E): leaderboard/VERSION/tamp.{md,csv,json}."""
-    from fnlp_bench.bench.tamp import run_tamp, write_tamp  # lazy: scipy, torch
+    from fnlp_bench.bench.tamp import TAMP_BUDGET_S, run_tamp, write_tamp  # lazy: scipy, torch
 
     ms = [m.strip() for m in methods.split(",") if m.strip()]
-    result = run_tamp(run, problems, ms, limit=limit, time_budget_s=time_budget, verify=verify, workers=workers,
+    budget = TAMP_BUDGET_S if time_budget is None else time_budget
+    result = run_tamp(run, problems, ms, limit=limit, time_budget_s=budget, verify=verify, workers=workers,
                       grasp_modes=grasp_modes.split(","), progress=lambda s: typer.echo(s, err=True),
                       options={k: v for k, v in (("extraction_restarts", extraction_restarts),
                                                  ("verify_restarts", verify_restarts),
