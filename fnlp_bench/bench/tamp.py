@@ -46,7 +46,7 @@ PAPER_TAMP: dict[str, dict[str, tuple[float, int]]] = {
 
 
 #: seconds per goal and method of a planner table (``fnlp-bench tamp`` and ``reproduce --tamp``): a
-#: reporting limit, set so that no method is cut off on tamp-v2 (General 2 needs 425 s on
+#: reporting limit, set so that no method is cut off on tamp-v2 (General 2 needs 425-433 s on
 #: robots-08); 120 s and 300 s cut methods off (leaderboard/quick-v7/NOTES.md)
 TAMP_BUDGET_S = 600.0
 _WORKER_SCORER = None  # a worker process's GNN scorer (:func:`_init_worker`)

@@ -66,7 +66,7 @@ EXTRACTION_STAGED = True
 #: planner's counterpart of a preset's ``search_restarts``: every conflict is checked by the guard
 #: (neighbour witnesses, :data:`VERIFY_RESTARTS` fresh starts) before it is stored.
 EXTRACTION_RESTARTS: int | None = None
-#: fresh starts of :func:`recheck_conflicts` (3x the check a conflict passed before it was stored),
+#: fresh starts of :func:`recheck_conflicts` (10x the check a conflict passed before it was stored),
 #: and the offset of their seeds (starts that neither extraction nor that check made)
 RECHECK_RESTARTS = 30
 RECHECK_SEED_OFFSET = 1000

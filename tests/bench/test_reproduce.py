@@ -79,8 +79,8 @@ def test_trained_runs_are_skipped_and_not_counted(tmp_path, fakes, capsys):
 
 
 def test_runs_of_another_config_are_retrained(tmp_path, fakes, capsys):
-    """A run trained with other settings (here: an older config without the weight average the
-    defaults now use) is trained again; the others are kept."""
+    """A run trained with settings other than today's defaults (here: a weight average the defaults
+    do not use) is trained again; the others are kept."""
     reproduce("tiny", root=tmp_path, workers=1)
     capsys.readouterr()
     cfg_file = tmp_path / "runs" / "tiny-v2" / "gnn-seed0" / "config.json"
