@@ -18,7 +18,8 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from fnlp_bench.data import dataset_checksum, dataset_splits, get_preset, load_manifest, read_split, write_text_atomic
+from fnlp_bench.data import (dataset_checksum, dataset_preset, dataset_splits, get_preset, load_manifest, read_split,
+                             write_text_atomic)
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import (
     FNLPDataset, check_run_data, forward, load_model, load_source, split_train_val, to_device,
@@ -44,12 +45,6 @@ PREDICTIONS_COLUMNS: dict[str, str] = {
 }
 #: what the pseudo-split ``val`` is (error messages and docs)
 VAL_NOTE = "'val', the validation part of 'train' (its last NLPs by index, no cache of its own)"
-
-
-def dataset_preset(data_dir: Path | str) -> str | None:
-    """The versioned preset name a dataset folder's manifest records (None if it records none)."""
-    preset = load_manifest(data_dir).get("config", {}).get("preset")
-    return preset.get("name") if isinstance(preset, Mapping) else preset
 
 
 def validation_ids(data_dir: Path | str) -> list[str]:

@@ -153,7 +153,7 @@ def reproduce(preset_name: str, root: Path = Path("."), workers: int = 2, seeds:
     jobs = [(model, s) for model in MODEL_NAMES for s in range(n_seeds)]
     # a run is done when trained on this data with today's config (a run of other data or another
     # config, or of none recorded, is retrained)
-    configs = {(m, s): default_config(m, seed=s, epochs=plan["epochs"]) for m, s in jobs}
+    configs = {(m, s): default_config(m, preset.name, seed=s, epochs=plan["epochs"]) for m, s in jobs}
     done = {(m, s): (runs / f"{m}-seed{s}" / "model.pt").exists()
             and _trained_on(runs / f"{m}-seed{s}") == data_sha
             and _trained_with(runs / f"{m}-seed{s}") == configs[(m, s)].to_dict() for m, s in jobs}

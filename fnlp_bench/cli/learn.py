@@ -1,8 +1,9 @@
 """CLI commands on models: ``train``, ``evaluate``, ``tune``.
 
 The hyperparameter options default to None: the model's :class:`~fnlp_bench.learn.TrainConfig`
-defaults (:func:`~fnlp_bench.learn.default_config`) fill in what is not given, so they are
-written down once, in the learn package.
+defaults (:func:`~fnlp_bench.learn.default_config`, with the dataset version's
+:data:`~fnlp_bench.learn.DATASET_DEFAULTS`) fill in what is not given, so they are written down
+once, in the learn package.
 """
 
 from __future__ import annotations
@@ -14,9 +15,10 @@ from typing import Optional, Sequence
 import typer
 
 from fnlp_bench.cli.common import DATA_OPT, check_data, check_out_dir, emit
+from fnlp_bench.data import dataset_preset
 from fnlp_bench.errors import UserError, suggest
 
-_DEFAULT = " Default: the model's (fnlp_bench.learn.default_config)."
+_DEFAULT = " Default: the model's, for the dataset's version (fnlp_bench.learn.default_config)."
 
 
 def check_model(model: str, names: Sequence[str]) -> str:
@@ -90,12 +92,11 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq | 
     model = check_model(model or start.get("model", "gnn"), MODEL_NAMES)
     given = {"seed": seed, "epochs": epochs, "hidden": hidden, "rounds": rounds, "lr": lr, "batch_size": batch_size,
              "patience": patience, "ema": ema, "messages": messages, "augment": augment, "geometry": geometry}
-    # the model's defaults, then the config file, then the options given (None: not given)
+    # the model's defaults (with its dataset version's), then the config file, then the options given
     over = {**start, **{k: v for k, v in given.items() if v is not None}}
-    cfg = default_config(model, **{k: v for k, v in over.items() if k != "model"})
+    cfg = default_config(model, dataset=dataset_preset(data), **{k: v for k, v in over.items() if k != "model"})
     out = out or Path("runs") / f"{model}-seed{cfg.seed}"
     check_out_dir(out, "--out")
-    check_data(data)
     res = run(cfg, data, out, progress=progress, overwrite=overwrite)
     emit({k: v for k, v in res.items() if k != "history"})
 

@@ -19,7 +19,8 @@ from fnlp_bench.data.hdf5 import write_hdf5_cache
 from fnlp_bench.data.io import commit, sha256_file, temp_path, write_text_atomic
 from fnlp_bench.data.layout import CARD_NAME, PROGRESS_DIR, SHARDS_DIR, marker_path, shard_files, shard_paths
 from fnlp_bench.data.manifest import (
-    MANIFEST_NAME, dataset_checksum, guard, load_manifest, verify, verify_dataset, write_manifest, writer_versions,
+    MANIFEST_NAME, dataset_checksum, dataset_preset, guard, load_manifest, verify, verify_dataset, write_manifest,
+    writer_versions,
 )
 from fnlp_bench.data.parquet import (
     PARQUET_OPTIONS, dataset_splits, iter_records, list_shards, read_split, records_to_tables, write_shard,
@@ -47,7 +48,7 @@ __all__ = [
     # HDF5 training cache
     "write_hdf5_cache",
     # manifest
-    "MANIFEST_NAME", "write_manifest", "load_manifest", "dataset_checksum", "verify", "verify_dataset", "guard",
+    "MANIFEST_NAME", "write_manifest", "load_manifest", "dataset_preset", "dataset_checksum", "verify", "verify_dataset", "guard",
     "writer_versions",
     # statistics
     "dataset_statistics", "mis_kind", "MIS_KINDS",

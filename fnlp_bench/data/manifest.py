@@ -121,6 +121,12 @@ def load_manifest(directory: Path | str) -> dict:
     return doc
 
 
+def dataset_preset(directory: Path | str) -> str | None:
+    """The versioned preset name a dataset folder's manifest records (None if it records none)."""
+    preset = load_manifest(directory).get("config", {}).get("preset")
+    return preset.get("name") if isinstance(preset, Mapping) else preset
+
+
 def check_manifest_version(d: Path) -> None:
     """``UserError`` if ``d`` has a manifest of another schema version (no manifest is fine)."""
     if (d / MANIFEST_NAME).is_file():

@@ -200,6 +200,12 @@ PRESETS: dict[str, Preset] = {
                     "a staged start), and every MIS re-solved with 30 restarts and a fresh seed before it is "
                     "kept (recheck_larger_than=0; quick-v6: only MIS of more than 12 variables) "
                     "(leaderboard/quick-v7/NOTES.md)"),
+        Preset("quick-v8", _standard(960, 128, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6,
+                                     n_actions=64), shard_size=8, budget_calls=250, search_restarts=1,
+               recheck_larger_than=0,
+               note="quick-v7 with a Train split of 960 NLPs (768 for training): the GNN is short of data at "
+                    "384 (measured on a fresh Train draw, never a test split); its first 480 Train NLPs and its "
+                    "test splits are quick-v7's, byte for byte (leaderboard/quick-v8/NOTES.md)"),
         Preset("paper-v4", _standard(4800, 500, matched_handovers=True, test=True, grasp_modes=GRASP_MIX_V6), shard_size=16,
                budget_calls=800, search_restarts=1, recheck_larger_than=0,
                note="paper-v3 with quick-v7's labelling (search_restarts=1, recheck_larger_than=0)"),

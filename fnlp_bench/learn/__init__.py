@@ -22,7 +22,7 @@ from fnlp_bench.learn.augment import (
 from fnlp_bench.learn.checkpoint import (
     CONFIG_NAME, METRICS_NAME, WEIGHTS_NAME, check_run_data, load_model, prepare_run_dir, run_data, save_run,
 )
-from fnlp_bench.learn.config import TrainConfig, default_augment, default_config, default_geometry
+from fnlp_bench.learn.config import DATASET_DEFAULTS, TrainConfig, default_augment, default_config, default_geometry
 from fnlp_bench.learn.dataset import FNLPDataset, Graph, GraphBatch, collate_graphs
 from fnlp_bench.learn.edge_types import CONSTRAINT_SUBTYPES, EDGE_ARITY, SUBTYPE_EDGE_ARITY, edge_key
 from fnlp_bench.learn.encodings import (
@@ -55,7 +55,7 @@ __all__ = [
     "ENTITY_DIM", "ACTION_DIM", "SCENE_DIM", "Z_TILDE_DIM", "MAX_OBJECTS", "MAX_ROBOTS", "MAX_TABLES", "MAX_ACTIONS",
     "VERBS",
     # training
-    "TrainConfig", "default_config", "default_augment", "default_geometry",
+    "TrainConfig", "default_config", "default_augment", "default_geometry", "DATASET_DEFAULTS",
     "load_source", "split_train_val", "forward", "to_device", "train", "weighted_bce", "tune",
     # run directories
     "CONFIG_NAME", "WEIGHTS_NAME", "METRICS_NAME", "save_run", "load_model", "prepare_run_dir", "run_data",

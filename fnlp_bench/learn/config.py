@@ -15,7 +15,7 @@ from fnlp_bench.learn.edge_types import EDGE_ARITY, SUBTYPE_EDGE_ARITY
 from fnlp_bench.learn.encodings import MAX_ACTIONS
 from fnlp_bench.learn.geometry import GEOMETRY_MODES
 
-__all__ = ["TrainConfig", "default_config", "default_augment", "default_geometry"]
+__all__ = ["TrainConfig", "default_config", "default_augment", "default_geometry", "DATASET_DEFAULTS"]
 
 #: the integer fields' smallest values
 _INT_MIN = {"hidden": 1, "rounds": 1, "layers": 1, "batch_size": 1, "epochs": 1, "patience": 0, "seed": 0,
@@ -153,9 +153,20 @@ def default_geometry(model: str) -> str:
     return "relative" if str(model).lower() == "gnn" else "absolute"
 
 
-def default_config(model: str, **overrides: Any) -> "TrainConfig":
+#: the defaults a dataset version's leaderboard trains with where they differ from the models' own,
+#: ``{dataset version: {model: {field: value}}}``; ``train`` and ``reproduce`` read it.  quick-v8: the
+#: GNN validates and keeps a moving average of its weights (decided on a fresh Train draw, with
+#: quick-v8's 768 training NLPs: leaderboard/quick-v7/NOTES.md, "GNN training options").
+DATASET_DEFAULTS: dict[str, dict[str, dict[str, Any]]] = {"quick-v8": {"gnn": {"ema": 0.995}}}
+
+
+def default_config(model: str, dataset: str | None = None, **overrides: Any) -> "TrainConfig":
     """:class:`TrainConfig` of ``model`` with its defaults (:func:`default_augment`,
-    :func:`default_geometry`); ``overrides`` replace fields.  ``baselines/<model>.json`` is this."""
-    kw = {"model": model, "augment": default_augment(model), "geometry": default_geometry(model)}
+    :func:`default_geometry`), then those of ``dataset`` (a versioned preset name, from
+    :data:`DATASET_DEFAULTS`); ``overrides`` replace fields.  ``baselines/<model>.json`` is this with
+    no dataset."""
+    kw: dict[str, Any] = {"model": model, "augment": default_augment(model), "geometry": default_geometry(model)}
+    if dataset is not None:
+        kw.update(DATASET_DEFAULTS.get(str(dataset), {}).get(str(model).lower(), {}))
     kw.update(overrides)
     return TrainConfig(**kw)

@@ -93,6 +93,28 @@ def test_runs_of_another_config_are_retrained(tmp_path, fakes, capsys):
     assert "7 of 8 runs already trained, skipped" in capsys.readouterr().err
 
 
+def test_a_dataset_versions_defaults_reach_training_and_retrain_older_runs(tmp_path, fakes, monkeypatch, capsys):
+    """DATASET_DEFAULTS of the preset's version are part of today's config: runs train with them,
+    and a run trained before they were set is retrained."""
+    from fnlp_bench.learn import config as learn_config
+
+    seen = []
+    real_train = reproduce_module.train
+
+    def train(config, data, run, progress, overwrite=False):
+        seen.append((config.model, config.ema))
+        real_train(config, data, run, progress, overwrite)
+
+    monkeypatch.setattr(reproduce_module, "train", train)
+    reproduce("tiny", root=tmp_path, workers=1)
+    assert ("gnn", 0.0) in seen and all(e == 0.0 for _, e in seen)
+    monkeypatch.setitem(learn_config.DATASET_DEFAULTS, "tiny-v2", {"gnn": {"ema": 0.5}})
+    seen.clear()
+    reproduce("tiny", root=tmp_path, workers=1)
+    assert seen == [("gnn", 0.5), ("gnn", 0.5)]  # the GNN's two seeds, the other models kept
+    capsys.readouterr()
+
+
 def test_no_progress_keeps_the_stage_lines_only(tmp_path, fakes, capsys):
     reproduce("tiny", root=tmp_path, workers=1, progress=False)
     err = capsys.readouterr().err

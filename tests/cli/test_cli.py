@@ -168,10 +168,28 @@ def test_train_takes_its_defaults_from_the_learn_config(monkeypatch, tmp_path):
 
     seen = []
     monkeypatch.setattr(learn, "train", lambda cfg, data, out, progress, **kw: seen.append((cfg, out)) or {"ok": 1})
-    monkeypatch.setattr(cli_learn, "check_data", lambda data: None)
+    version = ["quick-v7"]
+    monkeypatch.setattr(cli_learn, "dataset_preset", lambda data: version[0])
     r = CliRunner().invoke(app, ["train", "--model", "mlp", "--data", str(tmp_path)])
     assert r.exit_code == 0, r.output
     r = CliRunner().invoke(app, ["train", "--data", str(tmp_path), "--epochs", "7", "--seed", "2"])
     assert r.exit_code == 0, r.output
     assert seen[0] == (learn.default_config("mlp"), Path("runs") / "mlp-seed0")
     assert seen[1] == (learn.default_config("gnn", epochs=7, seed=2), Path("runs") / "gnn-seed2")
+    # a dataset version with its own defaults (DATASET_DEFAULTS): they apply, given options win
+    version[0] = "quick-v8"
+    r = CliRunner().invoke(app, ["train", "--data", str(tmp_path), "--out", str(tmp_path / "a")])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["train", "--data", str(tmp_path), "--ema", "0", "--out", str(tmp_path / "b")])
+    assert r.exit_code == 0, r.output
+    assert seen[2][0] == learn.default_config("gnn", "quick-v8") and seen[2][0].ema == 0.995
+    assert seen[3][0].ema == 0.0
+
+
+def test_train_of_no_dataset_is_a_one_line_error(tmp_path):
+    from typer.testing import CliRunner
+
+    from fnlp_bench.cli import app
+
+    r = CliRunner().invoke(app, ["train", "--data", str(tmp_path / "none"), "--out", str(tmp_path / "run")])
+    assert r.exit_code == 2 and not (tmp_path / "run").exists(), r.output

@@ -89,6 +89,15 @@ def test_v7_presets_change_only_the_labelling_checks():
             {k: v for k, v in b.items() if k not in ("name", "note")}
 
 
+def test_quick_v8_doubles_only_the_train_split():
+    """quick-v8 is quick-v7 with 960 Train NLPs: every other field and split is the same, so its
+    test splits and its first 480 Train NLPs are quick-v7's (the seeds depend on split and index)."""
+    a, b = get_preset("quick-v7").to_dict(), get_preset("quick-v8").to_dict()
+    assert (a["splits"]["train"].pop("n"), b["splits"]["train"].pop("n")) == (480, 960)
+    assert {k: v for k, v in a.items() if k not in ("name", "note")} == \
+        {k: v for k, v in b.items() if k not in ("name", "note")}
+
+
 #: random_sequence(scene, L, rng) for L = 5, 6, 8, 9 on random_scene(default_rng(5)), computed with
 #: the code before the composition weight existed (git 2e60962)
 _PINNED = [

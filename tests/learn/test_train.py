@@ -332,6 +332,26 @@ def test_baselines_json_is_the_default_config(model):
     assert doc["geometry"] == ("relative" if model == "gnn" else "absolute")
 
 
+def test_dataset_defaults_name_registered_versions_and_fields():
+    """DATASET_DEFAULTS (what train and reproduce add for a dataset version): known presets, models
+    and TrainConfig fields only, each a valid config; other versions and models are untouched."""
+    import dataclasses
+
+    from fnlp_bench.data import PRESETS
+    from fnlp_bench.learn import DATASET_DEFAULTS, MODEL_NAMES
+
+    fields = {f.name for f in dataclasses.fields(TrainConfig)}
+    for version, per_model in DATASET_DEFAULTS.items():
+        assert version in PRESETS, version
+        for model, over in per_model.items():
+            assert model in MODEL_NAMES and set(over) <= fields, (version, model)
+            cfg = default_config(model, version)
+            assert all(getattr(cfg, k) == v for k, v in over.items())
+    assert default_config("gnn", "quick-v8").ema == 0.995
+    assert default_config("gnn", "quick-v8", ema=0.0) == default_config("gnn", "quick-v7") == default_config("gnn")
+    assert default_config("mlp", "quick-v8") == default_config("mlp")
+
+
 def test_bench_infer_reports_throughput_shape(data, tmp_path):
     """`fnlp-bench bench infer` (JSON shape only; timing is printed, never asserted)."""
     d, recs = data
