@@ -94,9 +94,11 @@ def train(model: Optional[str] = typer.Option(None, help="gnn | mlp | mlp-seq | 
              "patience": patience, "ema": ema, "messages": messages, "augment": augment, "geometry": geometry}
     # the model's defaults (with its dataset version's), then the config file, then the options given
     over = {**start, **{k: v for k, v in given.items() if v is not None}}
-    cfg = default_config(model, dataset=dataset_preset(data), **{k: v for k, v in over.items() if k != "model"})
-    out = out or Path("runs") / f"{model}-seed{cfg.seed}"
+    fields = {k: v for k, v in over.items() if k != "model"}
+    base = default_config(model, **fields)  # invalid options and --out are named before the data are read
+    out = out or Path("runs") / f"{model}-seed{base.seed}"
     check_out_dir(out, "--out")
+    cfg = default_config(model, dataset=dataset_preset(data), **fields)
     res = run(cfg, data, out, progress=progress, overwrite=overwrite)
     emit({k: v for k, v in res.items() if k != "history"})
 

@@ -214,7 +214,7 @@ def test_two_worker_processes_over_one_sqlite_file_explore_four_points(data, tmp
 def test_train_config_file_is_overridden_by_explicit_options(monkeypatch, tmp_path):
     seen = []
     monkeypatch.setattr(learn, "train", lambda cfg, data, out, progress, overwrite=False: seen.append((cfg, out)) or {"ok": 1})
-    monkeypatch.setattr(cli_learn, "check_data", lambda data: None)
+    monkeypatch.setattr(cli_learn, "dataset_preset", lambda data: "quick-v7")
     f = tmp_path / "c.json"
     f.write_text(json.dumps({"model": "mlp", "hidden": 16, "lr": 0.01, "seed": 4}))
     for args in ([], ["--lr", "0.02"], ["--model", "gnn"]):
