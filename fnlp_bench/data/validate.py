@@ -22,18 +22,31 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
     actions and must have the stored variables, constraints and features; each stored MIS must
     be infeasible and each of its one-variable-smaller subgraphs feasible; a stored feasible NLP
     must solve.  Any disagreement raises :class:`UserError` naming the NLP.
+
+    A feasible label may come from labelling's recheck (a refuted conflict's witness extended to
+    the whole NLP: ``labelling_dropped_false_mis > 0``), a solution that neither the NLP's own
+    starts nor 10 restarts find.  When both re-solves miss, the NLP's labelling is run again, as
+    generation ran it (the dataset's preset, the instance's seed): its feasible verdict is a
+    solver witness checked against every constraint, as the stored one was (``relabelled``
+    counts them).
     """
-    from fnlp_bench.solve import solve  # lazy: SciPy (see fnlp_bench.data.generate.make_record)
+    from fnlp_bench.conflicts import label_nlp  # lazy: SciPy (see fnlp_bench.data.generate.make_record)
+    from fnlp_bench.data.generate import labelling_options
+    from fnlp_bench.data.presets import get_preset
+    from fnlp_bench.solve import limit_blas_threads, solve
 
     out = Path(out)
     verify(out)
     man = load_manifest(out)
+    limit_blas_threads()
+    name = man.get("config", {}).get("preset", {}).get("name")
+    preset = get_preset(name) if name else None
     rng = np.random.default_rng(seed)
     checked = {}
     for split in sorted(man["counts"]):
         recs = list(iter_records(out, split))
         pick = sorted(rng.choice(len(recs), size=min(sample, len(recs)), replace=False).tolist())
-        n_mis = 0
+        n_mis = relabelled = 0
         for j in pick:
             r = recs[j]
             nlp = build_nlp(Scene.from_json(r["scene_json"]), parse_actions("\n".join(r["actions"])))
@@ -45,7 +58,10 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
             s = int(r["seed"]) % (2**31)
             if r["feasible"]:
                 if not solve(nlp, seed=s).feasible and not solve(nlp, seed=s + 1, restarts=10).feasible:
-                    raise UserError(f"{r['nlp_id']}: labelled feasible but no witness found on re-solve")
+                    if preset is None or not label_nlp(nlp, seed=s, **labelling_options(preset)).feasible:
+                        raise UserError(f"{r['nlp_id']}: labelled feasible but no witness found on re-solve "
+                                        f"nor by running its labelling again; regenerate {out}")
+                    relabelled += 1
             for m in r["mis"]:
                 mv = [names[i] for i in m]
                 if solve(nlp, mv, seed=s).feasible:
@@ -55,5 +71,5 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
                     if rest and not solve(nlp, rest, seed=s, restarts=10).feasible:
                         raise UserError(f"{r['nlp_id']}: stored MIS {mv} is not minimal (without {v} still infeasible)")
                 n_mis += 1
-        checked[split] = {"nlps": len(pick), "mis_recertified": n_mis}
+        checked[split] = {"nlps": len(pick), "mis_recertified": n_mis, "relabelled": relabelled}
     return {"ok": True, "checksums": "ok", "schema_version": man["schema_version"], "recertified": checked}

@@ -138,7 +138,32 @@ def test_validate_accepts_true_labels(fake_dataset, feasible_nlp, infeasible_nlp
     fake_dataset += [_record(feasible_nlp, "train-000000", True, []),
                      _record(infeasible_nlp, "train-000001", False, [PLACE_MIS])]
     out = validate_mod.validate(tmp_path, sample=2)
-    assert out["ok"] and out["recertified"]["train"] == {"nlps": 2, "mis_recertified": 1}
+    assert out["ok"] and out["recertified"]["train"] == {"nlps": 2, "mis_recertified": 1, "relabelled": 0}
+
+
+def test_validate_reruns_the_labelling_of_a_feasible_nlp_its_resolves_miss(fake_dataset, feasible_nlp,
+                                                                           infeasible_nlp, tmp_path, monkeypatch):
+    """A feasible label whose witness came from labelling's recheck (the plain re-solves miss it,
+    simulated here) is certified by running the NLP's labelling again with the dataset's preset;
+    a feasible flag on an infeasible NLP still fails."""
+    import dataclasses
+
+    import fnlp_bench.solve as solve_pkg
+
+    real = solve_pkg.solve
+
+    def whole_nlp_missed(nlp, subset=None, **kw):
+        r = real(nlp, subset, **kw)
+        return dataclasses.replace(r, feasible=False, witness=None) if subset is None else r
+
+    monkeypatch.setattr(solve_pkg, "solve", whole_nlp_missed)  # validate's own solves; labelling keeps its own
+    monkeypatch.setattr(validate_mod, "load_manifest", lambda out: {"counts": {"train": 1}, "schema_version": 0,
+                                                                    "config": {"preset": {"name": "tiny-v2"}}})
+    fake_dataset.append(_record(feasible_nlp, "train-000000", True, []))
+    assert validate_mod.validate(tmp_path, sample=1)["recertified"]["train"]["relabelled"] == 1
+    fake_dataset[:] = [dict(_record(infeasible_nlp, "train-000001", False, [PLACE_MIS]), feasible=True, mis=[])]
+    with pytest.raises(UserError, match="nor by running its labelling again"):
+        validate_mod.validate(tmp_path, sample=1)
 
 
 @pytest.mark.parametrize("tamper,match", [
