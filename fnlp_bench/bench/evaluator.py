@@ -18,8 +18,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 import torch
 
-from fnlp_bench.data import (dataset_checksum, dataset_preset, dataset_splits, get_preset, load_manifest, read_split,
-                             write_text_atomic)
+from fnlp_bench.data import dataset_checksum, dataset_preset, dataset_splits, get_preset, read_split, write_text_atomic
 from fnlp_bench.errors import UserError
 from fnlp_bench.learn import (
     FNLPDataset, check_run_data, forward, load_model, load_source, split_train_val, to_device,
