@@ -166,8 +166,19 @@ def record_name(record: Mapping) -> str:
 
 
 def write_record(record: Mapping, leaderboard_dir: Path | str) -> Path:
-    """Write ``record`` to ``<leaderboard_dir>/runs/<model>-seed<k>-<sha[:8]>.json`` (overwrites)."""
+    """Write ``record`` to ``<leaderboard_dir>/runs/<model>-seed<k>-<sha[:8]>.json`` (overwrites).
+
+    A file that already holds the same record but for its ``created`` time is left as it is, so a
+    rerun that changes nothing (``reproduce`` on finished work) leaves the committed records alone."""
     p = Path(leaderboard_dir) / "runs" / record_name(record)
+    if p.is_file():
+        try:
+            old = json.loads(p.read_text())
+        except (OSError, ValueError):
+            old = None
+        if isinstance(old, dict) and {k: v for k, v in old.items() if k != "created"} == \
+                json.loads(json.dumps({k: v for k, v in record.items() if k != "created"})):
+            return p
     p.parent.mkdir(parents=True, exist_ok=True)
     p.write_text(json.dumps(record, indent=2, sort_keys=True) + "\n")
     return p

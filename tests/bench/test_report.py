@@ -62,6 +62,19 @@ def test_record_fields_and_name(board):
     assert len(load_records(lb)) == 3
 
 
+def test_rewriting_an_unchanged_record_keeps_the_file(board):
+    """A rerun that changes nothing but the time leaves the record file alone; a changed record is
+    written."""
+    lb, data, paths = board
+    before = paths[0].read_bytes()
+    rec = json.loads(before)
+    rec["created"] = "2100-01-01T00:00:00+00:00"
+    assert write_record(rec, lb) == paths[0] and paths[0].read_bytes() == before
+    rec["params"] = 99
+    write_record(rec, lb)
+    assert json.loads(paths[0].read_text())["params"] == 99
+
+
 def test_mean_std_ddof1(board):
     lb, _, _ = board
     rows = {(r["model"], r["split"], r["metric"]): r for r in aggregate(load_records(lb))}
