@@ -91,13 +91,6 @@ def nlp_fields(nlp, scene, actions) -> dict:
     }
 
 
-def labelling_options(preset: Preset) -> dict:
-    """The keyword arguments of :func:`~fnlp_bench.conflicts.label_nlp` a preset labels with (all
-    but the seed, which is the instance's): generation's, and validate's when it re-runs a labelling."""
-    return {"max_mis": preset.max_mis, "budget_calls": preset.budget_calls, "restarts": preset.restarts,
-            "search_restarts": preset.search_restarts, "recheck_larger_than": preset.recheck_larger_than}
-
-
 def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict, dict]:
     """Generate and label one NLP; returns ``(record, timing)``."""
     # lazy: the labeller loads SciPy, whose BLAS reads OPENBLAS_NUM_THREADS once, when it loads;
@@ -115,7 +108,7 @@ def make_record(preset: Preset, split: str, index: int, seed: int) -> tuple[dict
     t0 = time.perf_counter()
     nlp = build_nlp(scene, actions)
     build_s = time.perf_counter() - t0
-    lab = label_nlp(nlp, seed=s % (2**31), **labelling_options(preset))
+    lab = label_nlp(nlp, seed=s % (2**31), **preset.labelling_options())
     idx = nlp._index
     record = {
         "nlp_id": f"{split}-{index:06d}",

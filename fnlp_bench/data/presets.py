@@ -87,6 +87,13 @@ class Preset:
             raise UserError(f"preset {self.name} has no split {name!r}; use one of {', '.join(self.splits)}")
         return self.splits[name]
 
+    def labelling_options(self) -> dict:
+        """The keyword arguments of :func:`~fnlp_bench.conflicts.label_nlp` this preset labels with
+        (all but the seed, which is the instance's): generation's, and validate's when it labels an
+        NLP again."""
+        return {"max_mis": self.max_mis, "budget_calls": self.budget_calls, "restarts": self.restarts,
+                "search_restarts": self.search_restarts, "recheck_larger_than": self.recheck_larger_than}
+
     def n_val(self) -> int:
         return int(round(self.val_fraction * self.splits["train"].n))
 

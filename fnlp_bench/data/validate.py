@@ -12,6 +12,7 @@ from fnlp_bench.core.actions import parse_actions
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.nlp import build_nlp
 from fnlp_bench.data.manifest import load_manifest, verify
+from fnlp_bench.data.presets import get_preset
 from fnlp_bench.data.parquet import iter_records
 
 
@@ -31,9 +32,7 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
     counts them).
     """
     from fnlp_bench.conflicts import label_nlp  # lazy: SciPy (see fnlp_bench.data.generate.make_record)
-    from fnlp_bench.data.generate import labelling_options
-    from fnlp_bench.data.presets import get_preset
-    from fnlp_bench.solve import limit_blas_threads, solve
+    from fnlp_bench.solve import limit_blas_threads, solve  # lazy: SciPy
 
     out = Path(out)
     verify(out)
@@ -58,7 +57,7 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
             s = int(r["seed"]) % (2**31)
             if r["feasible"]:
                 if not solve(nlp, seed=s).feasible and not solve(nlp, seed=s + 1, restarts=10).feasible:
-                    if preset is None or not label_nlp(nlp, seed=s, **labelling_options(preset)).feasible:
+                    if preset is None or not label_nlp(nlp, seed=s, **preset.labelling_options()).feasible:
                         raise UserError(f"{r['nlp_id']}: labelled feasible but no witness found on re-solve "
                                         f"nor by running its labelling again; regenerate {out}")
                     relabelled += 1
