@@ -121,10 +121,15 @@ def load_manifest(directory: Path | str) -> dict:
     return doc
 
 
+def manifest_preset(manifest: Mapping) -> str | None:
+    """The versioned preset name a loaded manifest records (None if it records none)."""
+    preset = manifest.get("config", {}).get("preset")
+    return preset.get("name") if isinstance(preset, Mapping) else preset
+
+
 def dataset_preset(directory: Path | str) -> str | None:
     """The versioned preset name a dataset folder's manifest records (None if it records none)."""
-    preset = load_manifest(directory).get("config", {}).get("preset")
-    return preset.get("name") if isinstance(preset, Mapping) else preset
+    return manifest_preset(load_manifest(directory))
 
 
 def check_manifest_version(d: Path) -> None:

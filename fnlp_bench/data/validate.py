@@ -11,7 +11,7 @@ from fnlp_bench.errors import UserError
 from fnlp_bench.core.actions import parse_actions
 from fnlp_bench.core.scene import Scene
 from fnlp_bench.nlp import build_nlp
-from fnlp_bench.data.manifest import load_manifest, verify
+from fnlp_bench.data.manifest import load_manifest, manifest_preset, verify
 from fnlp_bench.data.presets import get_preset
 from fnlp_bench.data.parquet import iter_records
 
@@ -38,8 +38,7 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
     verify(out)
     man = load_manifest(out)
     limit_blas_threads()
-    name = man.get("config", {}).get("preset", {}).get("name")
-    preset = get_preset(name) if name else None
+    name = manifest_preset(man)  # its preset is looked up only to label an NLP again
     rng = np.random.default_rng(seed)
     checked = {}
     for split in sorted(man["counts"]):
@@ -57,7 +56,7 @@ def validate(out: Path, sample: int = 3, seed: int = 0) -> dict:
             s = int(r["seed"]) % (2**31)
             if r["feasible"]:
                 if not solve(nlp, seed=s).feasible and not solve(nlp, seed=s + 1, restarts=10).feasible:
-                    if preset is None or not label_nlp(nlp, seed=s, **preset.labelling_options()).feasible:
+                    if name is None or not label_nlp(nlp, seed=s, **get_preset(name).labelling_options()).feasible:
                         raise UserError(f"{r['nlp_id']}: labelled feasible but no witness found on re-solve "
                                         f"nor by running its labelling again; regenerate {out}")
                     relabelled += 1
